@@ -1,0 +1,206 @@
+"""The closed loop: reference filters, controller, actuators and plant, joined by name.
+
+Examples
+--------
+>>> from hfvctl.closedloop import build_closed_loop
+>>> sys = build_closed_loop("aatc", "ideal", "tuned")
+>>> sys.input_labels
+['V_c', 'h_c', 'd_V', 'd_gamma', 'd_Q']
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from dataclasses import dataclass, field
+
+import control as ct
+import numpy as np
+
+from hfvctl.actuators import ACTUATOR_CASES, ActuatorLimits, ActuatorSpec, case_actuators
+from hfvctl.controllers import (
+    CONTROLLER_OUTPUTS,
+    CONTROLLERS,
+    ControllerConstants,
+    ControllerParams,
+    controller_block,
+    controller_initial_state,
+    controller_law,
+    get_preset,
+    resolve_controller,
+)
+from hfvctl.model import STATE_NAMES
+from hfvctl.params import HFVParams
+from hfvctl.plant import DISTURBANCE_NAMES, PLANT_OUTPUTS, hfv_plant
+from hfvctl.reference import FilterParams, reference_filter
+
+__all__ = ["ClosedLoopSpec", "build_closed_loop", "EXTERNAL_INPUTS", "CLOSED_LOOP_OUTPUTS"]
+
+#: External inputs of the closed loop: commands and plant disturbances.
+EXTERNAL_INPUTS = ("V_c", "h_c") + DISTURBANCE_NAMES
+_REFERENCE_OUTPUTS = ("V_ref", "V_ref_dot", "h_ref", "h_ref_dot")
+#: Closed-loop outputs: plant outputs, references, controller outputs, actuator outputs.
+CLOSED_LOOP_OUTPUTS = (PLANT_OUTPUTS + _REFERENCE_OUTPUTS + CONTROLLER_OUTPUTS
+                       + ("Phi", "delta_e"))
+
+_SIGNALS = ("Phi", "delta_e")
+
+
+@dataclass(frozen=True)
+class ClosedLoopSpec:
+    """What defines a closed loop; builds the python-control system and its initial state.
+
+    Attributes
+    ----------
+    controller : str
+        ``aatc`` or ``catc``.
+    actuators : str
+        ``ideal``, ``deadzone`` (Case 1) or ``hysteresis`` (Case 2).
+    preset : str
+        ``paper``, ``tuned`` or ``tuned_floor`` (ignored if ``design`` is given).
+    params : HFVParams
+        Plant parameters.
+    design : ControllerParams, optional
+        A custom design, used as is (``controller`` is then only a label).
+    V0, h0 : float
+        Initial trim condition [ft/s, ft]; also where the feed-forward comes from.
+    filters : FilterParams
+        Reference filter settings.
+    limits : dict, optional
+        Actuator saturation / rate limits per signal.
+    """
+
+    controller: str = "aatc"
+    actuators: str = "ideal"
+    preset: str = "tuned"
+    params: HFVParams = field(default_factory=HFVParams)
+    design: ControllerParams | None = None
+    V0: float = 7700.0
+    h0: float = 85000.0
+    filters: FilterParams = field(default_factory=FilterParams)
+    limits: dict[str, ActuatorLimits] | None = field(default=None, compare=False)
+
+    def __post_init__(self) -> None:
+        if self.controller not in CONTROLLERS:
+            raise ValueError(f"unknown controller {self.controller!r}; expected one of "
+                             f"{CONTROLLERS}")
+        if self.actuators not in ACTUATOR_CASES:
+            raise ValueError(f"unknown actuator case {self.actuators!r}; expected one of "
+                             f"{ACTUATOR_CASES}")
+        if self.design is None:
+            get_preset(self.preset, self.controller)  # validates the preset name
+        for name in ("V0", "h0"):
+            v = getattr(self, name)
+            if not math.isfinite(v):
+                raise ValueError(f"{name} must be finite, got {v!r}")
+        if self.V0 <= 0:
+            raise ValueError(f"V0 must be positive, got {self.V0!r} ft/s")
+
+    @functools.cached_property
+    def trim(self):
+        """Initial trim (:class:`hfvctl.trim.TrimResult`)."""
+        from hfvctl.trim import trim_cruise
+
+        return trim_cruise(self.V0, self.h0, self.params)
+
+    @property
+    def controller_params(self) -> ControllerParams:
+        """The controller design in use."""
+        return self.design if self.design is not None else get_preset(self.preset,
+                                                                      self.controller)
+
+    @functools.cached_property
+    def constants(self) -> ControllerConstants:
+        """Controller constants (gain signs and feed-forward from the trim)."""
+        return resolve_controller(self.controller_params, self.params, self.trim)
+
+    @functools.cached_property
+    def actuator_specs(self) -> dict[str, ActuatorSpec]:
+        """Actuator description per signal."""
+        return case_actuators(self.actuators, self.limits)
+
+    def build(self, name: str = "closed_loop") -> ct.InterconnectedSystem:
+        """Join the blocks with :func:`control.interconnect` by signal name."""
+        blocks = [
+            reference_filter("V", self.filters),
+            reference_filter("h", self.filters),
+            controller_block(self.controller_params, self.params, self.trim),
+            *(self.actuator_specs[s].block(s) for s in _SIGNALS),
+            hfv_plant(self.params, disturbance_inputs=True),
+        ]
+        return ct.interconnect(blocks, inplist=list(EXTERNAL_INPUTS),
+                               inputs=list(EXTERNAL_INPUTS),
+                               outlist=list(CLOSED_LOOP_OUTPUTS),
+                               outputs=list(CLOSED_LOOP_OUTPUTS),
+                               check_unused=True, name=name)
+
+    def initial_commands(self) -> tuple[float, float]:
+        """(Φ_cmd, δe_cmd) at t = 0 from the initial state (references at trim)."""
+        tr = self.trim
+        x = tr.states
+        xc = controller_initial_state(self.controller_params)
+        out, _ = controller_law(0.0, x[0], x[1], x[2], x[3], x[4], x[0], x[1], 0.0, xc,
+                                self.constants)
+        return float(out[0]), float(out[1])
+
+    def block_initial_states(self) -> dict[str, np.ndarray]:
+        """Initial state of each block, keyed by block name."""
+        tr = self.trim
+        u0 = self.initial_commands()
+        return {
+            "V_filter": np.array([tr.states[0], 0.0]),
+            "h_filter": np.array([tr.states[1], 0.0]),
+            "controller": controller_initial_state(self.controller_params),
+            **{f"{s}_actuator": self.actuator_specs[s].initial_state(u)
+               for s, u in zip(_SIGNALS, u0)},
+            "hfv": np.array(tr.states, dtype=float),
+        }
+
+    def initial_state(self, sys: ct.InterconnectedSystem) -> np.ndarray:
+        """Initial state vector of ``sys`` (built by :meth:`build`), filled by name."""
+        x0 = np.zeros(sys.nstates)
+        index = {lab: k for k, lab in enumerate(sys.state_labels)}
+        for block, values in self.block_initial_states().items():
+            sub = next(s for s in sys.syslist if s.name == block)
+            for lab, v in zip(sub.state_labels, values):
+                x0[index[f"{block}_{lab}"]] = v
+        return x0
+
+
+def build_closed_loop(controller: str = "aatc", actuators: str = "ideal",
+                      preset: str = "tuned", params: HFVParams | None = None,
+                      design: ControllerParams | None = None, **kwargs
+                      ) -> ct.InterconnectedSystem:
+    """Build the closed loop as a :func:`control.interconnect` system.
+
+    Parameters
+    ----------
+    controller : str
+        ``aatc`` or ``catc``.
+    actuators : str
+        ``ideal``, ``deadzone`` or ``hysteresis``.
+    preset : str
+        ``paper``, ``tuned`` or ``tuned_floor``.
+    params : HFVParams, optional
+        Plant parameters.
+    design : ControllerParams, optional
+        Custom design (overrides ``preset``).
+    **kwargs
+        Other :class:`ClosedLoopSpec` fields (``V0``, ``h0``, ``filters``,
+        ``limits``).
+
+    Returns
+    -------
+    control.InterconnectedSystem
+        Inputs :data:`EXTERNAL_INPUTS` (``V_c`` ft/s, ``h_c`` ft, ``d_V``
+        ft/s², ``d_gamma`` rad/s, ``d_Q`` rad/s²), outputs
+        :data:`CLOSED_LOOP_OUTPUTS`. Its initial state comes from
+        :meth:`ClosedLoopSpec.initial_state`.
+    """
+    spec = ClosedLoopSpec(controller, actuators, preset,
+                          HFVParams() if params is None else params, design, **kwargs)
+    return spec.build()
+
+
+# names of plant states in the closed loop, used by the scenarios
+PLANT_STATE_LABELS = tuple(f"hfv_{s}" for s in STATE_NAMES)

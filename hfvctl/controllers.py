@@ -1,0 +1,420 @@
+"""AATC and CATC back-stepping controllers (SPEC 5.1-5.3) as python-control blocks.
+
+Each of the five stages (V; h, γ, θ, Q) has the same law on its error e,
+
+    u_s = −n_s [ k_s e + ς_s R(N̂_s, ê, ι_s) + c_s ê |I_s| ],   ê = e / E_s,
+    R(N̂, ê, ι) = N̂² ê / sqrt(N̂² ê² + ι²),
+    dI_s/dt = ê,   dN̂_s/dt = r_s |ê|,   ι_s(t) = max(ι(t), ι_floor,s),
+
+where n_s is the sign of the stage's control gain (Assumption 1; the last
+term is the paper's −n₂ c e ∫e with n₂ = sign(g ∫e)). The stages chain as
+Eq. (16), (27)-(28), (32)-(33), (44):
+
+    Φ_cmd = Φ_ff + u_V(V − V_ref)
+    χ_γ   = u_h(h − h_ref)                          ("paper" altitude form)
+    χ_γ   = (ḣ_ref + u_h(h − h_ref)) / V             ("rate" form, u_h in ft/s)
+    χ_θ   = α_ff + u_γ(γ − χ_γ)
+    χ_Q   = u_θ(θ − χ_θ)
+    δe_cmd = δe_ff + u_Q(Q − χ_Q)
+
+AATC uses ι(t) = ι_num / (t² + ι_off) (1/(t² + 0.1) in the paper). CATC,
+the paper's unnamed "conventional adaptive tracking control" comparator,
+is defined by hfvctl (SPEC 5.2) as the same structure and gains with a
+constant ι = ι0 = 0.1 and no |∫e| term (c = 0): the standard robust adaptive
+back-stepping that guarantees only uniformly ultimately bounded errors.
+
+Examples
+--------
+>>> from hfvctl.controllers import PRESETS, controller_block
+>>> ctrl = controller_block(PRESETS["tuned"])
+>>> ctrl.state_labels[:2], ctrl.output_labels[:2]
+(['I_V', 'Nhat_V'], ['Phi_cmd', 'delta_e_cmd'])
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from typing import NamedTuple
+
+import control as ct
+import numpy as np
+
+from hfvctl.model import V_GUARD
+from hfvctl.params import HFVParams
+
+__all__ = [
+    "STAGES",
+    "CONTROLLER_STATES",
+    "CONTROLLER_INPUTS",
+    "CONTROLLER_OUTPUTS",
+    "StageGains",
+    "ControllerParams",
+    "GainSigns",
+    "PRESETS",
+    "CONTROLLERS",
+    "catc",
+    "get_preset",
+    "gain_signs",
+    "controller_constants",
+    "ControllerConstants",
+    "controller_law",
+    "controller_block",
+]
+
+#: Stage names, in the order of the states.
+STAGES = ("V", "h", "gamma", "theta", "Q")
+#: Controller states: the integral and the adaptive estimate of each stage.
+CONTROLLER_STATES = tuple(n for s in STAGES for n in (f"I_{s}", f"Nhat_{s}"))
+#: Controller inputs (plant states and references).
+CONTROLLER_INPUTS = ("V", "h", "gamma", "theta", "Q", "V_ref", "h_ref", "h_ref_dot")
+#: Controller outputs: commands, stage errors, virtual controls, estimates.
+CONTROLLER_OUTPUTS = (
+    "Phi_cmd", "delta_e_cmd", "e_V", "e_h", "e_gamma", "e_theta", "e_Q",
+    "chi_gamma", "chi_theta", "chi_Q",
+) + tuple(f"Nhat_{s}" for s in STAGES)
+#: Controller names accepted by :func:`get_preset` and the closed loop.
+CONTROLLERS = ("aatc", "catc")
+
+_UNITS = {  # unit of each stage's error, for documentation and messages
+    "V": "ft/s", "h": "ft", "gamma": "rad", "theta": "rad", "Q": "rad/s"}
+
+
+@dataclass(frozen=True)
+class StageGains:
+    """Design settings of one back-stepping stage."""
+
+    k: float
+    """Proportional gain, on the unscaled error [output unit per error unit], > 0."""
+    varsigma: float = 2.0
+    """Robust-term gain ς [output unit per N̂ unit], ≥ 0."""
+    r: float = 0.01
+    """Adaptation rate: dN̂/dt = r |e/E| [N̂ unit/s], ≥ 0."""
+    c: float = 1e-4
+    """Gain of the −n c ê |∫ê| term [output unit/(s·(error/E)²)], ≥ 0."""
+    error_scale: float = 1.0
+    """E: the robust, adaptive and integral terms act on ê = e/E [error unit], > 0."""
+    iota_floor: float = 0.0
+    """Lower bound on this stage's ι(t) [-], ≥ 0."""
+    Nhat0: float = 0.0
+    """Initial adaptive estimate N̂(0) (not given by the paper) [-], ≥ 0."""
+
+    def __post_init__(self) -> None:
+        for f in dataclasses.fields(self):
+            v = getattr(self, f.name)
+            if not isinstance(v, (int, float)) or not math.isfinite(v):
+                raise ValueError(f"StageGains.{f.name} must be a finite number, got {v!r}")
+        if self.k <= 0:
+            raise ValueError(f"StageGains.k must be positive (gain signs come from the "
+                             f"model, not from k), got {self.k}")
+        if self.error_scale <= 0:
+            raise ValueError(f"StageGains.error_scale must be positive, got {self.error_scale}")
+        for name in ("varsigma", "r", "c", "iota_floor", "Nhat0"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"StageGains.{name} must be >= 0, got {getattr(self, name)}")
+
+
+@dataclass(frozen=True)
+class ControllerParams:
+    """A complete controller design: per-stage gains and the structural options."""
+
+    V: StageGains
+    h: StageGains
+    gamma: StageGains
+    theta: StageGains
+    Q: StageGains
+    altitude_form: str = "paper"
+    """``paper``: χ_γ = u_h (rad); ``rate``: u_h is a climb-rate command (ft/s)
+    and χ_γ = (ḣ_ref + u_h)/V."""
+    feedforward: bool = False
+    """Add the trim Φ*, δe* to the commands and α* to χ_θ."""
+    iota_law: str = "decaying"
+    """``decaying``: ι(t) = iota_num/(t² + iota_offset) (AATC);
+    ``constant``: ι = iota0 (CATC)."""
+    iota_num: float = 1.0
+    """Numerator of the decaying ι(t) [s²]."""
+    iota_offset: float = 0.1
+    """Offset of the decaying ι(t) [s²]."""
+    iota0: float = 0.1
+    """Constant ι of the ``constant`` law [-]."""
+    name: str = "custom"
+    """Label of this design (the preset name for presets)."""
+
+    def __post_init__(self) -> None:
+        for s in STAGES:
+            if not isinstance(getattr(self, s), StageGains):
+                raise ValueError(f"ControllerParams.{s} must be a StageGains")
+        if self.altitude_form not in ("paper", "rate"):
+            raise ValueError(f"unknown altitude_form {self.altitude_form!r}; "
+                             "expected 'paper' or 'rate'")
+        if self.iota_law not in ("decaying", "constant"):
+            raise ValueError(f"unknown iota_law {self.iota_law!r}; "
+                             "expected 'decaying' or 'constant'")
+        for n in ("iota_num", "iota_offset", "iota0"):
+            v = getattr(self, n)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise ValueError(f"ControllerParams.{n} must be positive and finite, got {v!r}")
+
+    def stage(self, name: str) -> StageGains:
+        """Gains of stage ``name``."""
+        if name not in STAGES:
+            raise ValueError(f"unknown stage {name!r}; expected one of {STAGES}")
+        return getattr(self, name)
+
+    def replace(self, **changes) -> ControllerParams:
+        """Copy with fields changed; ``stage__field=value`` changes one stage gain."""
+        stage_changes: dict[str, dict] = {}
+        top = {}
+        for key, value in changes.items():
+            if "__" in key:
+                s, f = key.split("__", 1)
+                self.stage(s)
+                stage_changes.setdefault(s, {})[f] = value
+            else:
+                top[key] = value
+        for s, ch in stage_changes.items():
+            top[s] = dataclasses.replace(getattr(self, s), **ch)
+        return dataclasses.replace(self, **top)
+
+    def to_dict(self) -> dict:
+        """JSON-ready view."""
+        return dataclasses.asdict(self)
+
+
+_PAPER_STAGE = dict(varsigma=2.0, r=0.01, c=1e-4)
+
+#: Presets as data. ``paper`` is Dong et al.'s printed design (diverges on
+#: this model, SPEC 5.1); ``tuned`` is SPEC 5.3's working design;
+#: ``tuned_floor`` adds ι ≥ 0.1 in the h, γ, θ stages for long runs.
+PRESETS: dict[str, ControllerParams] = {
+    "paper": ControllerParams(
+        V=StageGains(k=1.0, varsigma=1.0, r=0.01, c=1e-4),
+        h=StageGains(k=2.0, **_PAPER_STAGE),
+        gamma=StageGains(k=2.0, **_PAPER_STAGE),
+        theta=StageGains(k=2.0, **_PAPER_STAGE),
+        Q=StageGains(k=2.0, **_PAPER_STAGE),
+        altitude_form="paper", feedforward=False, name="paper"),
+    "tuned": ControllerParams(
+        V=StageGains(k=1.0, varsigma=1.0, r=0.01, c=1e-4),
+        h=StageGains(k=0.2, varsigma=2.0, r=1e-3, c=1e-4),
+        gamma=StageGains(k=5.0, **_PAPER_STAGE),
+        theta=StageGains(k=2.0, **_PAPER_STAGE),
+        Q=StageGains(k=15.0, error_scale=0.01, **_PAPER_STAGE),
+        altitude_form="rate", feedforward=True, name="tuned"),
+}
+PRESETS["tuned_floor"] = PRESETS["tuned"].replace(
+    h__iota_floor=0.1, gamma__iota_floor=0.1, theta__iota_floor=0.1, name="tuned_floor")
+
+
+def catc(params: ControllerParams, iota0: float = 0.1) -> ControllerParams:
+    """The CATC comparator of a design: constant ι = ``iota0`` and c = 0 (SPEC 5.2)."""
+    changes = {f"{s}__c": 0.0 for s in STAGES}
+    return params.replace(iota_law="constant", iota0=iota0, **changes)
+
+
+def get_preset(preset: str, controller: str = "aatc") -> ControllerParams:
+    """The preset design ``preset`` for ``controller`` (``aatc`` or ``catc``)."""
+    if preset not in PRESETS:
+        raise ValueError(f"unknown preset {preset!r}; expected one of {tuple(PRESETS)}")
+    if controller not in CONTROLLERS:
+        raise ValueError(f"unknown controller {controller!r}; expected one of {CONTROLLERS}")
+    design = PRESETS[preset]
+    return catc(design) if controller == "catc" else design
+
+
+@dataclass(frozen=True)
+class GainSigns:
+    """Signs of the control gains (Assumption 1) and the values they come from."""
+
+    n_V: float
+    n_gamma: float
+    n_Q: float
+    g_V: float = field(default=math.nan)
+    """∂V̇/∂Φ at trim [ft/s²]."""
+    g_gamma: float = field(default=math.nan)
+    """∂γ̇/∂θ at trim [1/s]."""
+    g_Q: float = field(default=math.nan)
+    """∂Q̇/∂δe at trim [1/s² per rad]."""
+
+    def __post_init__(self) -> None:
+        for n in ("n_V", "n_gamma", "n_Q"):
+            if getattr(self, n) not in (1.0, -1.0):
+                raise ValueError(f"GainSigns.{n} must be +1 or -1, got {getattr(self, n)!r}")
+
+
+def gain_signs(trim) -> GainSigns:
+    """Signs of g_V, g_γ, g_Q from the plant linearised at ``trim``.
+
+    g_V = ∂V̇/∂Φ, g_γ = ∂γ̇/∂θ and g_Q = ∂Q̇/∂δe (∝ c_e) at the trim
+    (:class:`hfvctl.trim.TrimResult`); the model decides, not a constant.
+    """
+    from hfvctl.trim import linearize_cruise
+
+    lin = linearize_cruise(trim=trim)
+    g_V, g_gamma, g_Q = float(lin.B[0, 0]), float(lin.A[2, 3]), float(lin.B[4, 1])
+    for name, g in (("g_V", g_V), ("g_gamma", g_gamma), ("g_Q", g_Q)):
+        if g == 0.0 or not math.isfinite(g):
+            raise ValueError(f"control gain {name} = {g} at trim: its sign is undefined")
+    return GainSigns(math.copysign(1.0, g_V), math.copysign(1.0, g_gamma),
+                     math.copysign(1.0, g_Q), g_V, g_gamma, g_Q)
+
+
+class ControllerConstants(NamedTuple):
+    """Float-only form of a design, its gain signs and feed-forward (for compiled code)."""
+
+    k: tuple
+    varsigma: tuple
+    r: tuple
+    c: tuple
+    E: tuple
+    iota_floor: tuple
+    n: tuple
+    """Gain sign of each stage (h and θ stages: +1, their gains V and 1 are positive)."""
+    rate_form: float
+    iota_constant: float
+    iota_num: float
+    iota_offset: float
+    iota0: float
+    Phi_ff: float
+    delta_e_ff: float
+    alpha_ff: float
+
+
+def controller_constants(params: ControllerParams, signs: GainSigns,
+                         feedforward: tuple[float, float, float] = (0.0, 0.0, 0.0)
+                         ) -> ControllerConstants:
+    """Pack a design with its gain signs and (Φ*, δe*, α*) feed-forward."""
+    st = [params.stage(s) for s in STAGES]
+    ff = feedforward if params.feedforward else (0.0, 0.0, 0.0)
+    return ControllerConstants(
+        k=tuple(g.k for g in st), varsigma=tuple(g.varsigma for g in st),
+        r=tuple(g.r for g in st), c=tuple(g.c for g in st),
+        E=tuple(g.error_scale for g in st), iota_floor=tuple(g.iota_floor for g in st),
+        n=(signs.n_V, 1.0, signs.n_gamma, 1.0, signs.n_Q),
+        rate_form=1.0 if params.altitude_form == "rate" else 0.0,
+        iota_constant=1.0 if params.iota_law == "constant" else 0.0,
+        iota_num=params.iota_num, iota_offset=params.iota_offset, iota0=params.iota0,
+        Phi_ff=float(ff[0]), delta_e_ff=float(ff[1]), alpha_ff=float(ff[2]))
+
+
+def _stage(e, I, Nhat, iota, j, C):
+    """One stage's output and its ê (the integrand and |ê| the adaptation rate)."""
+    ehat = e / C.E[j]
+    ne = Nhat * ehat
+    robust = Nhat * ne / np.sqrt(ne * ne + iota * iota)
+    return -C.n[j] * (C.k[j] * e + C.varsigma[j] * robust + C.c[j] * ehat * np.abs(I)), ehat
+
+
+def controller_law(t, V, h, gamma, theta, Q, V_ref, h_ref, h_ref_dot, xc, C):
+    """Evaluate the back-stepping law once (pure function, elementwise).
+
+    Parameters
+    ----------
+    t : float or array
+        Time [s] (ι(t) depends on it).
+    V, h, gamma, theta, Q : float or array
+        Plant states [ft/s, ft, rad, rad, rad/s].
+    V_ref, h_ref, h_ref_dot : float or array
+        References [ft/s, ft, ft/s].
+    xc : sequence
+        Controller states in :data:`CONTROLLER_STATES` order.
+    C : ControllerConstants
+
+    Returns
+    -------
+    outputs : tuple
+        Values of :data:`CONTROLLER_OUTPUTS` in order.
+    derivatives : tuple
+        d/dt of :data:`CONTROLLER_STATES` in order.
+    """
+    if C.iota_constant:
+        iota = C.iota0 + 0.0 * t
+    else:
+        iota = C.iota_num / (t * t + C.iota_offset)
+
+    e_V = V - V_ref
+    u_V, eh_V = _stage(e_V, xc[0], xc[1], np.maximum(iota, C.iota_floor[0]), 0, C)
+    Phi_cmd = C.Phi_ff + u_V
+
+    e_h = h - h_ref
+    u_h, eh_h = _stage(e_h, xc[2], xc[3], np.maximum(iota, C.iota_floor[1]), 1, C)
+    if C.rate_form:
+        chi_gamma = (h_ref_dot + u_h) / np.maximum(V, V_GUARD)
+    else:
+        chi_gamma = u_h
+
+    e_gamma = gamma - chi_gamma
+    u_g, eh_g = _stage(e_gamma, xc[4], xc[5], np.maximum(iota, C.iota_floor[2]), 2, C)
+    chi_theta = C.alpha_ff + u_g
+
+    e_theta = theta - chi_theta
+    chi_Q, eh_t = _stage(e_theta, xc[6], xc[7], np.maximum(iota, C.iota_floor[3]), 3, C)
+
+    e_Q = Q - chi_Q
+    u_Q, eh_Q = _stage(e_Q, xc[8], xc[9], np.maximum(iota, C.iota_floor[4]), 4, C)
+    delta_e_cmd = C.delta_e_ff + u_Q
+
+    outputs = (Phi_cmd, delta_e_cmd, e_V, e_h, e_gamma, e_theta, e_Q,
+               chi_gamma, chi_theta, chi_Q, xc[1], xc[3], xc[5], xc[7], xc[9])
+    derivs = (eh_V, C.r[0] * np.abs(eh_V), eh_h, C.r[1] * np.abs(eh_h),
+              eh_g, C.r[2] * np.abs(eh_g), eh_t, C.r[3] * np.abs(eh_t),
+              eh_Q, C.r[4] * np.abs(eh_Q))
+    return outputs, derivs
+
+
+def resolve_controller(params: ControllerParams, plant_params: HFVParams | None = None,
+                       trim=None) -> ControllerConstants:
+    """Gain signs and feed-forward for a design, from the trim (computed if not given).
+
+    The trim defaults to 7700 ft/s, 85000 ft, γ = 0 (the scenarios' start).
+    """
+    if trim is None:
+        from hfvctl.trim import trim_cruise
+
+        trim = trim_cruise(7700.0, 85000.0, plant_params)
+    signs = gain_signs(trim)
+    return controller_constants(params, signs,
+                                (trim.inputs[0], trim.inputs[1], trim.alpha))
+
+
+def controller_block(params: ControllerParams, plant_params: HFVParams | None = None,
+                     trim=None, name: str = "controller") -> ct.NonlinearIOSystem:
+    """Create the AATC / CATC controller block of a design.
+
+    Parameters
+    ----------
+    params : ControllerParams
+        The design (e.g. ``PRESETS["tuned"]`` or ``catc(PRESETS["tuned"])``).
+    plant_params : HFVParams, optional
+        Model used for the gain signs and trim feed-forward.
+    trim : TrimResult, optional
+        Trim giving gain signs and feed-forward; computed at 7700 ft/s,
+        85000 ft if omitted.
+    name : str
+        System name.
+
+    Returns
+    -------
+    control.NonlinearIOSystem
+        States :data:`CONTROLLER_STATES`, inputs :data:`CONTROLLER_INPUTS`,
+        outputs :data:`CONTROLLER_OUTPUTS`. The initial state is
+        ``I = 0, N̂ = N̂(0)`` (:func:`controller_initial_state`).
+    """
+    if not isinstance(params, ControllerParams):
+        raise ValueError(f"params must be a ControllerParams, got {type(params).__name__}")
+    C = resolve_controller(params, plant_params, trim)
+
+    def updfcn(t, x, u, _p):
+        return np.array(controller_law(t, *u, x, C)[1])
+
+    def outfcn(t, x, u, _p):
+        return np.array(controller_law(t, *u, x, C)[0])
+
+    return ct.nlsys(updfcn, outfcn, name=name, states=list(CONTROLLER_STATES),
+                    inputs=list(CONTROLLER_INPUTS), outputs=list(CONTROLLER_OUTPUTS))
+
+
+def controller_initial_state(params: ControllerParams) -> np.ndarray:
+    """Initial controller state: integrals zero, estimates at N̂(0)."""
+    return np.array([v for s in STAGES for v in (0.0, params.stage(s).Nhat0)])
