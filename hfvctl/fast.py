@@ -2,93 +2,207 @@
 
 :func:`control.interconnect` is the user-facing model, but every call of its
 right-hand side evaluates each block's output several times and gathers
-signals through matrix products. :func:`fused_rhs` composes the same pure
+signals through matrix products. The fused path composes the *same* pure
 functions (:func:`hfvctl.model.plant_derivatives`,
-:func:`hfvctl.controllers.controller_law`, the actuator maps, the filter
-matrices) directly, in signal order (filters → controller → actuators →
-plant), with no fixed-point loop. The state vector has exactly the layout of
-the interconnected system built by :meth:`hfvctl.closedloop.ClosedLoopSpec.build`,
-so results of both backends compare element by element.
+:func:`hfvctl.controllers.controller_law`, the actuator maps of
+:mod:`hfvctl.actuators`, the filter matrices) directly, in signal order
+(filters → controller → actuators → plant), with no fixed-point loop and
+no dicts or matrices built per call. The state vector has exactly the
+layout of the system built by :meth:`hfvctl.closedloop.ClosedLoopSpec.build`,
+so both backends compare element by element.
 
-The fused function is elementwise in the state: given ``x`` of shape
-``(n, k)`` it returns ``(n, k)``, so a solver's finite-difference Jacobian
-costs one call (``vectorized=True`` in :func:`scipy.integrate.solve_ivp`).
+Two engines run the fused function:
+
+* plain numpy (always available): the function is elementwise in the state,
+  so ``x`` of shape ``(n, k)`` gives ``(n, k)``; a finite-difference
+  Jacobian costs one call and outputs are computed over a whole time grid
+  at once;
+* numba (optional extra ``hfvctl[fast]``): the same Python source compiled
+  (cached on disk after the first run), with a compiled Jacobian.
 """
 
 from __future__ import annotations
 
+import math
+import os
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
-from hfvctl.actuators import bouc_wen_output, bouc_wen_rates, deadzone
+from hfvctl.actuators import ActuatorSpec, bouc_wen_output, bouc_wen_rates, deadzone
 from hfvctl.closedloop import CLOSED_LOOP_OUTPUTS, ClosedLoopSpec
 from hfvctl.controllers import controller_law
 from hfvctl.model import forces, plant_constants, plant_derivatives
 
-__all__ = ["FusedLoop", "fuse"]
+__all__ = ["FusedLoop", "fuse", "ActuatorConstants", "numba_available", "ENGINES"]
+
+ENGINES = ("auto", "numpy", "numba")
+_SQRT_EPS = math.sqrt(np.finfo(float).eps)
+
+
+class ActuatorConstants(NamedTuple):
+    """Float-only form of an :class:`~hfvctl.actuators.ActuatorSpec`."""
+
+    kind: float
+    """0 ideal, 1 dead-zone, 2 hysteresis."""
+    servo: float
+    """1 if the block has a (rate-limited) servo state."""
+    u_a: float
+    u_b: float
+    k_r: float
+    k_l: float
+    a: float
+    b: float
+    c: float
+    omega: float
+    n: float
+    tau: float
+    lower: float
+    upper: float
+    rate: float
+
+
+def actuator_constants(spec: ActuatorSpec) -> ActuatorConstants:
+    """Pack an actuator spec for the fused path."""
+    dz, bw, lim = spec.deadzone, spec.bouc_wen, spec.limits
+    kind = {"ideal": 0.0, "deadzone": 1.0, "hysteresis": 2.0}[spec.kind]
+    tau = bw.tau if spec.kind == "hysteresis" else lim.tau
+    return ActuatorConstants(kind, 1.0 if spec.has_servo else 0.0, dz.u_a, dz.u_b, dz.k_r,
+                             dz.k_l, bw.a, bw.b, bw.c, bw.omega, bw.n, tau, lim.lower,
+                             lim.upper, lim.rate)
+
+
+def _actuator_output(x, off, cmd, A):
+    if A.kind == 2.0:
+        v = bouc_wen_output(x[off], x[off + 1], A.a, A.b)
+    else:
+        u = x[off] if A.servo == 1.0 else cmd
+        v = deadzone(u, A.u_a, A.u_b, A.k_r, A.k_l) if A.kind == 1.0 else u
+    return np.minimum(np.maximum(v, A.lower), A.upper)
+
+
+def _fused_rhs(t, x, dx, inp, filt, C, p, A1, A2, off1, off2, ip):
+    """Write the closed-loop state derivative at (t, x) into ``dx``.
+
+    ``inp`` = (V_c, h_c, d_V, d_gamma, d_Q); ``filt`` = (a10, a11, b1) of the
+    filter companion matrix; ``off1``, ``off2`` = first state of the Φ and
+    δe actuators; ``ip`` = first plant state.
+    """
+    c_out, c_der = controller_law(t, x[ip], x[ip + 1], x[ip + 2], x[ip + 3], x[ip + 4],
+                                  x[0], x[2], x[3], x[4:14], C)
+    Phi = _actuator_output(x, off1, c_out[0], A1)
+    de = _actuator_output(x, off2, c_out[1], A2)
+    dx[0] = x[1]
+    dx[1] = filt[0] * x[0] + filt[1] * x[1] + filt[2] * inp[0]
+    dx[2] = x[3]
+    dx[3] = filt[0] * x[2] + filt[1] * x[3] + filt[2] * inp[1]
+    for k in range(10):
+        dx[4 + k] = c_der[k]
+    for off, cmd, A in ((off1, c_out[0], A1), (off2, c_out[1], A2)):
+        if A.kind == 2.0:
+            u_dot, ell_dot = bouc_wen_rates(cmd, x[off], x[off + 1], A.tau, A.c, A.omega, A.n,
+                                            A.rate)
+            dx[off] = u_dot
+            dx[off + 1] = ell_dot
+        elif A.servo == 1.0:
+            dx[off] = np.minimum(np.maximum((cmd - x[off]) / A.tau, -A.rate), A.rate)
+    d = plant_derivatives(x[ip], x[ip + 1], x[ip + 2], x[ip + 3], x[ip + 4], x[ip + 5],
+                          x[ip + 6], x[ip + 7], x[ip + 8], Phi, de, inp[2], inp[3], inp[4], p)
+    for k in range(9):
+        dx[ip + k] = d[k]
+
+
+def _fd_jacobian(t, x, J, f0, xp, fp, args):
+    """Forward-difference Jacobian, steps √ε·max(|x_j|, 1), written into ``J``."""
+    _fused_rhs(t, x, f0, *args)
+    n = x.shape[0]
+    for j in range(n):
+        h = _SQRT_EPS * max(abs(x[j]), 1.0)
+        for i in range(n):
+            xp[i] = x[i]
+        xp[j] = x[j] + h
+        _fused_rhs(t, xp, fp, *args)
+        for i in range(n):
+            J[i, j] = (fp[i] - f0[i]) / h
+
+
+_COMPILED: dict[str, Callable] = {}
+
+
+def numba_available() -> bool:
+    """True if numba can be imported (the ``hfvctl[fast]`` extra)."""
+    try:
+        import numba  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def _compiled():
+    """numba versions of the fused functions (compiled once, cached on disk)."""
+    if not _COMPILED:
+        import numba
+
+        from hfvctl import actuators, controllers, model
+
+        jit = numba.njit(cache=True, fastmath=False)
+        # compile the building blocks first so the callers bind the compiled ones
+        deps = {
+            "air_density": jit(model.air_density),
+        }
+        g = dict(model.forces.__globals__, **deps)
+        forces_c = jit(_rebind(model.forces, g))
+        g = dict(model.plant_derivatives.__globals__, forces=forces_c)
+        plant_c = jit(_rebind(model.plant_derivatives, g))
+        g = dict(controllers._stage.__globals__)
+        stage_c = jit(_rebind(controllers._stage, g))
+        law_c = jit(_rebind(controllers.controller_law,
+                            dict(controllers.controller_law.__globals__, _stage=stage_c)))
+        dz_c = jit(actuators.deadzone)
+        bwo_c = jit(actuators.bouc_wen_output)
+        bwr_c = jit(actuators.bouc_wen_rates)
+        act_c = jit(_rebind(_actuator_output, dict(_actuator_output.__globals__,
+                                                   bouc_wen_output=bwo_c, deadzone=dz_c)))
+        rhs_c = jit(_rebind(_fused_rhs, dict(
+            _fused_rhs.__globals__, controller_law=law_c, _actuator_output=act_c,
+            bouc_wen_rates=bwr_c, plant_derivatives=plant_c)))
+        jac_c = jit(_rebind(_fd_jacobian, dict(_fd_jacobian.__globals__, _fused_rhs=rhs_c)))
+        _COMPILED.update(rhs=rhs_c, jac=jac_c)
+    return _COMPILED["rhs"], _COMPILED["jac"]
+
+
+def _rebind(func, globals_):
+    """Copy of ``func`` whose global names resolve in ``globals_``."""
+    import types
+
+    new = types.FunctionType(func.__code__, globals_, func.__name__, func.__defaults__,
+                             func.__closure__)
+    new.__module__ = func.__module__
+    new.__qualname__ = func.__qualname__
+    return new
 
 
 @dataclass(frozen=True)
 class FusedLoop:
-    """A fused closed loop: right-hand side and output map for fixed external inputs."""
+    """A fused closed loop for fixed external inputs."""
 
     rhs: Callable[[float, np.ndarray], np.ndarray]
-    """``rhs(t, x)``: state derivative; ``x`` may be ``(n,)`` or ``(n, k)``."""
+    """``rhs(t, x)``: state derivative; ``x`` of shape ``(n,)`` or, on the
+    numpy engine, ``(n, k)``."""
+    jac: Callable[[float, np.ndarray], np.ndarray]
+    """``jac(t, x)``: forward-difference Jacobian (n + 1 evaluations)."""
     outputs: Callable[[np.ndarray, np.ndarray], np.ndarray]
-    """``outputs(t, x)``: closed-loop outputs on a grid (``x`` of shape ``(n, k)``)."""
+    """``outputs(t, x)``: closed-loop outputs on a time grid (``x`` of shape ``(n, k)``)."""
     nstates: int
-    state_labels: tuple[str, ...]
     output_labels: tuple[str, ...]
-
-
-def _actuator_parts(spec, offset):
-    """(output(x, cmd), rates(x, cmd) or None, nstates) for one actuator spec."""
-    lim = spec.limits
-    lo, hi = lim.lower, lim.upper
-
-    def clip(v):
-        return np.minimum(np.maximum(v, lo), hi)
-
-    if spec.kind == "hysteresis":
-        bw = spec.bouc_wen
-
-        def out(x, cmd):
-            return clip(bouc_wen_output(x[offset], x[offset + 1], bw.a, bw.b))
-
-        def rates(x, cmd):
-            return bouc_wen_rates(cmd, x[offset], x[offset + 1], bw.tau, bw.c, bw.omega, bw.n,
-                                  lim.rate)
-
-        return out, rates, 2
-
-    if spec.kind == "deadzone":
-        dz = spec.deadzone
-
-        def vmap(u):
-            return deadzone(u, dz.u_a, dz.u_b, dz.k_r, dz.k_l)
-    else:
-        def vmap(u):
-            return u
-
-    if spec.has_servo:
-        def out(x, cmd):
-            return clip(vmap(x[offset]))
-
-        def rates(x, cmd):
-            return (np.minimum(np.maximum((cmd - x[offset]) / lim.tau, -lim.rate), lim.rate),)
-
-        return out, rates, 1
-
-    def out(x, cmd):
-        return clip(vmap(cmd))
-
-    return out, None, 0
+    engine: str
+    vectorized: bool
 
 
 def fuse(spec: ClosedLoopSpec, inputs: tuple[float, float, float, float, float],
-         state_labels: tuple[str, ...] | None = None) -> FusedLoop:
+         engine: str = "auto") -> FusedLoop:
     """Fuse the closed loop of ``spec`` for constant external inputs.
 
     Parameters
@@ -96,46 +210,57 @@ def fuse(spec: ClosedLoopSpec, inputs: tuple[float, float, float, float, float],
     spec : ClosedLoopSpec
     inputs : tuple
         ``(V_c, h_c, d_V, d_gamma, d_Q)``, held constant.
-    state_labels : tuple, optional
-        Labels to attach (those of ``spec.build()``); for information only.
+    engine : str
+        ``numpy``, ``numba`` or ``auto`` (numba if installed, unless the
+        environment variable ``HFVCTL_ENGINE`` says otherwise).
     """
-    V_c, h_c, d_V, d_gamma, d_Q = (float(v) for v in inputs)
+    if engine not in ENGINES:
+        raise ValueError(f"unknown engine {engine!r}; expected one of {ENGINES}")
+    if engine == "auto":
+        engine = os.environ.get("HFVCTL_ENGINE", "numba" if numba_available() else "numpy")
+        if engine not in ENGINES[1:]:
+            raise ValueError(f"HFVCTL_ENGINE must be 'numpy' or 'numba', got {engine!r}")
+    inp = tuple(float(v) for v in inputs)
     A, B, _, _ = spec.filters.matrices()
-    a10, a11, b1 = A[1, 0], A[1, 1], B[1, 0]
+    filt = (float(A[1, 0]), float(A[1, 1]), float(B[1, 0]))
     C = spec.constants
     p = plant_constants(spec.params)
     acts = spec.actuator_specs
-    out_Phi, rate_Phi, n_Phi = _actuator_parts(acts["Phi"], 14)
-    out_de, rate_de, n_de = _actuator_parts(acts["delta_e"], 14 + n_Phi)
-    ip = 14 + n_Phi + n_de  # first plant state
+    A1, A2 = actuator_constants(acts["Phi"]), actuator_constants(acts["delta_e"])
+    n1 = 2 if acts["Phi"].kind == "hysteresis" else int(acts["Phi"].has_servo)
+    n2 = 2 if acts["delta_e"].kind == "hysteresis" else int(acts["delta_e"].has_servo)
+    off1, off2, ip = 14, 14 + n1, 14 + n1 + n2
     n = ip + 9
+    args = (inp, filt, C, p, A1, A2, off1, off2, ip)
 
-    def parts(t, x):
-        # signal order: filters and plant states are states; controller, actuators follow
-        xc = x[4:14]
-        V, h, gamma, theta, Q = x[ip], x[ip + 1], x[ip + 2], x[ip + 3], x[ip + 4]
-        c_out, c_der = controller_law(t, V, h, gamma, theta, Q, x[0], x[2], x[3], xc, C)
-        Phi = out_Phi(x, c_out[0])
-        de = out_de(x, c_out[1])
-        return c_out, c_der, Phi, de
+    if engine == "numba":
+        rhs_c, jac_c = _compiled()
 
-    def rhs(t, x):
-        c_out, c_der, Phi, de = parts(t, x)
-        dx = np.empty_like(x, dtype=float)
-        dx[0] = x[1]
-        dx[1] = a10 * x[0] + a11 * x[1] + b1 * V_c
-        dx[2] = x[3]
-        dx[3] = a10 * x[2] + a11 * x[3] + b1 * h_c
-        dx[4:14] = c_der
-        if rate_Phi is not None:
-            dx[14:14 + n_Phi] = rate_Phi(x, c_out[0])
-        if rate_de is not None:
-            dx[14 + n_Phi:ip] = rate_de(x, c_out[1])
-        dx[ip:] = plant_derivatives(*x[ip:], Phi, de, d_V, d_gamma, d_Q, p)
-        return dx
+        def rhs(t, x):
+            dx = np.empty(n)
+            rhs_c(float(t), x, dx, *args)
+            return dx
+
+        def jac(t, x):
+            J = np.empty((n, n))
+            jac_c(float(t), np.ascontiguousarray(x, dtype=float), J, np.empty(n), np.empty(n),
+                  np.empty(n), args)
+            return J
+    else:
+        def rhs(t, x):
+            dx = np.empty_like(x, dtype=float)
+            _fused_rhs(t, x, dx, *args)
+            return dx
+
+        def jac(t, x):
+            h = _SQRT_EPS * np.maximum(np.abs(x), 1.0)
+            return (rhs(t, x[:, None] + np.diag(h)) - rhs(t, x)[:, None]) / h
 
     def outputs(t, x):
-        c_out, _, Phi, de = parts(t, x)
+        c_out, _ = controller_law(t, x[ip], x[ip + 1], x[ip + 2], x[ip + 3], x[ip + 4],
+                                  x[0], x[2], x[3], x[4:14], C)
+        Phi = _actuator_output(x, off1, c_out[0], A1)
+        de = _actuator_output(x, off2, c_out[1], A2)
         xp = x[ip:]
         alpha = xp[3] - xp[2]
         f = forces(xp[0], xp[1], alpha, Phi, de, p)
@@ -143,5 +268,4 @@ def fuse(spec: ClosedLoopSpec, inputs: tuple[float, float, float, float, float],
         rows = [*xp, alpha, *f, x[0], x[1], x[2], x[3], *c_out, Phi, de]
         return np.stack([np.broadcast_to(r, shape) for r in rows])
 
-    labels = tuple(state_labels) if state_labels is not None else ()
-    return FusedLoop(rhs, outputs, n, labels, CLOSED_LOOP_OUTPUTS)
+    return FusedLoop(rhs, jac, outputs, n, CLOSED_LOOP_OUTPUTS, engine, engine == "numpy")

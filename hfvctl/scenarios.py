@@ -324,7 +324,8 @@ def _fd_jacobian(fun: Callable, vectorized: bool) -> Callable:
 
 
 def run(scenario: Scenario, backend: str = "fast",
-        progress: Callable[[float, float], None] | None = None) -> SimulationResult:
+        progress: Callable[[float, float], None] | None = None,
+        engine: str = "auto") -> SimulationResult:
     """Integrate ``scenario`` on ``backend`` (``fast`` or ``interconnect``).
 
     Parameters
@@ -335,6 +336,8 @@ def run(scenario: Scenario, backend: str = "fast",
         (:func:`control.input_output_response`).
     progress : callable, optional
         Called as ``progress(t, t_final)`` about once per wall-clock second.
+    engine : str
+        Fast backend only: ``numpy``, ``numba`` or ``auto`` (:func:`hfvctl.fast.fuse`).
 
     Returns
     -------
@@ -379,7 +382,7 @@ def run(scenario: Scenario, backend: str = "fast",
     else:
         from hfvctl.fast import fuse
 
-        loop = fuse(spec, scenario.inputs, labels)
+        loop = fuse(spec, scenario.inputs, engine)
         calls = [0]
 
         def fun(t, x):
@@ -387,15 +390,16 @@ def run(scenario: Scenario, backend: str = "fast",
             return loop.rhs(t, x)
 
         if s.method in ("BDF", "Radau", "LSODA"):
-            kwargs["jac"] = _fd_jacobian(loop.rhs, vectorized=True)
+            kwargs["jac"] = loop.jac
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", RuntimeWarning)
             sol = solve_ivp(fun, (0.0, scenario.t_final), x0, method=s.method, t_eval=t_eval,
-                            vectorized=True, **kwargs)
+                            vectorized=loop.vectorized, **kwargs)
         t, x = sol.t, sol.y
         y = loop.outputs(t, x) if t.size else np.zeros((len(loop.output_labels), 0))
         success, message = sol.status >= 0, sol.message
-        stats = {"nfev": int(sol.nfev), "njev": int(sol.njev), "nlu": int(sol.nlu)}
+        stats = {"nfev": int(sol.nfev), "njev": int(sol.njev), "nlu": int(sol.nlu),
+                 "rhs_calls": calls[0], "engine": loop.engine}
         out_labels = loop.output_labels
 
     finite = np.all(np.isfinite(y), axis=0) & np.all(np.isfinite(x), axis=0)
