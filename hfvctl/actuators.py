@@ -41,6 +41,7 @@ __all__ = [
     "FIG1_BOUC_WEN",
     "ACTUATOR_CASES",
     "deadzone",
+    "bouc_wen_ell_rate",
     "bouc_wen_rates",
     "bouc_wen_output",
     "bouc_wen_loading_curve",
@@ -160,13 +161,16 @@ def deadzone(u, u_a, u_b, k_r, k_l):
     return k_r * np.maximum(u - u_a, 0.0) + k_l * np.minimum(u - u_b, 0.0)
 
 
-def bouc_wen_rates(u_cmd, u_servo, ell, tau, c, omega, n, rate_limit=np.inf):
-    """Servo rate u̇ and hysteretic rate ℓ̇ of the Bouc–Wen block."""
-    u_dot = np.minimum(np.maximum((u_cmd - u_servo) / tau, -rate_limit), rate_limit)
+def bouc_wen_ell_rate(u_dot, ell, c, omega, n):
+    """ℓ̇ = u̇ − c |u̇| |ℓ|^(n−1) ℓ − ω u̇ |ℓ|^n (standard Bouc–Wen, SPEC 3)."""
     abs_ell = np.abs(ell)
-    ell_dot = (u_dot - c * np.abs(u_dot) * abs_ell ** (n - 1.0) * ell
-               - omega * u_dot * abs_ell ** n)
-    return u_dot, ell_dot
+    return u_dot - c * np.abs(u_dot) * abs_ell ** (n - 1.0) * ell - omega * u_dot * abs_ell ** n
+
+
+def bouc_wen_rates(u_cmd, u_servo, ell, tau, c, omega, n, rate_limit=np.inf):
+    """Servo rate u̇ = (u_cmd − u_s)/τ (rate limited) and ℓ̇ of the Bouc–Wen block."""
+    u_dot = np.minimum(np.maximum((u_cmd - u_servo) / tau, -rate_limit), rate_limit)
+    return u_dot, bouc_wen_ell_rate(u_dot, ell, c, omega, n)
 
 
 def bouc_wen_output(u_servo, ell, a, b):

@@ -29,12 +29,12 @@ from hfvctl.controllers import (
     get_preset,
     resolve_controller,
 )
-from hfvctl.model import STATE_NAMES
 from hfvctl.params import HFVParams
 from hfvctl.plant import DISTURBANCE_NAMES, PLANT_OUTPUTS, hfv_plant
 from hfvctl.reference import FilterParams, reference_filter
 
-__all__ = ["ClosedLoopSpec", "build_closed_loop", "EXTERNAL_INPUTS", "CLOSED_LOOP_OUTPUTS"]
+__all__ = ["ClosedLoopSpec", "build_closed_loop", "EXTERNAL_INPUTS", "CLOSED_LOOP_OUTPUTS",
+           "OUTPUT_UNITS"]
 
 #: External inputs of the closed loop: commands and plant disturbances.
 EXTERNAL_INPUTS = ("V_c", "h_c") + DISTURBANCE_NAMES
@@ -201,6 +201,16 @@ def build_closed_loop(controller: str = "aatc", actuators: str = "ideal",
                           HFVParams() if params is None else params, design, **kwargs)
     return spec.build()
 
-
-# names of plant states in the closed loop, used by the scenarios
-PLANT_STATE_LABELS = tuple(f"hfv_{s}" for s in STATE_NAMES)
+#: Unit of every closed-loop output (for CSV headers and plots).
+OUTPUT_UNITS = {
+    "V": "ft/s", "h": "ft", "gamma": "rad", "theta": "rad", "Q": "rad/s",
+    "eta1": "ft*slug^0.5/ft", "eta1_dot": "ft*slug^0.5/(ft*s)",
+    "eta2": "ft*slug^0.5/ft", "eta2_dot": "ft*slug^0.5/(ft*s)",
+    "alpha": "rad", "qbar": "lbf/ft^2", "T": "lbf/ft", "D": "lbf/ft", "L": "lbf/ft",
+    "M": "lbf*ft/ft", "N1": "lbf/ft", "N2": "lbf/ft",
+    "V_ref": "ft/s", "V_ref_dot": "ft/s^2", "h_ref": "ft", "h_ref_dot": "ft/s",
+    "Phi_cmd": "-", "delta_e_cmd": "rad", "e_V": "ft/s", "e_h": "ft", "e_gamma": "rad",
+    "e_theta": "rad", "e_Q": "rad/s", "chi_gamma": "rad", "chi_theta": "rad",
+    "chi_Q": "rad/s", "Nhat_V": "-", "Nhat_h": "-", "Nhat_gamma": "-", "Nhat_theta": "-",
+    "Nhat_Q": "-", "Phi": "-", "delta_e": "rad",
+}

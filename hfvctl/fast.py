@@ -162,7 +162,9 @@ def _compiled():
                             dict(controllers.controller_law.__globals__, _stage=stage_c)))
         dz_c = jit(actuators.deadzone)
         bwo_c = jit(actuators.bouc_wen_output)
-        bwr_c = jit(actuators.bouc_wen_rates)
+        bwe_c = jit(actuators.bouc_wen_ell_rate)
+        bwr_c = jit(_rebind(actuators.bouc_wen_rates, dict(
+            actuators.bouc_wen_rates.__globals__, bouc_wen_ell_rate=bwe_c)))
         act_c = jit(_rebind(_actuator_output, dict(_actuator_output.__globals__,
                                                    bouc_wen_output=bwo_c, deadzone=dz_c)))
         rhs_c = jit(_rebind(_fused_rhs, dict(

@@ -31,6 +31,8 @@ __all__ = [
     "ModalSummary",
     "modal_summary",
     "TRIM_TOLERANCE",
+    "PAPER_TABLE1",
+    "table1_comparison",
 ]
 
 #: A trim is accepted when the largest scaled derivative residual is below this.
@@ -212,6 +214,30 @@ def linearize_cruise(V: float = 7700.0, h: float = 85000.0,
     return ct.ss(lin.A, lin.B, np.eye(9), np.zeros((9, 2)), name="hfv_lin",
                  states=list(STATE_NAMES), inputs=list(INPUT_NAMES),
                  outputs=list(STATE_NAMES))
+
+
+#: The paper's Table 1 (initial states), in its own units.
+PAPER_TABLE1 = (
+    ("V", 7700.0, "ft/s"), ("h", 85000.0, "ft"), ("gamma", 0.0, "deg"),
+    ("theta", 1.6325, "deg"), ("Q", 0.0, "deg/s"), ("eta1", 0.97, "ft·slug^0.5/ft"),
+    ("eta1_dot", 0.0, "ft/s·slug^0.5/ft"), ("eta2", 0.7967, "ft·slug^0.5/ft"),
+    ("eta2_dot", 0.0, "ft/s·slug^0.5/ft"),
+)
+
+
+def table1_comparison(trim: TrimResult | None = None) -> list[dict]:
+    """The paper's Table 1 beside this model's trim at 7700 ft/s, 85000 ft.
+
+    θ differs by 0.8 % (1.6459° against 1.6325°); no published parameter
+    explains it and hfvctl does not tune it away (SPEC 2).
+    """
+    trim = trim_cruise(7700.0, 85000.0) if trim is None else trim
+    rows = []
+    for (name, paper, unit), ours in zip(PAPER_TABLE1, trim.states):
+        value = math.degrees(ours) if unit.startswith("deg") else float(ours)
+        rows.append({"state": name, "unit": unit, "paper": paper, "hfvctl": value,
+                     "difference": value - paper})
+    return rows
 
 
 @dataclass(frozen=True)

@@ -47,10 +47,10 @@ def _oracle_trim(V, h, P, gamma=0.0):
         return [r[0] / P["g"], r[2] * V / P["g"], r[4], r[6] / P["omega1"] ** 2,
                 r[8] / P["omega2"] ** 2]
 
-    z, _, ier, msg = fsolve(eqs, [gamma + 0.03, 1.0, 1.0, 0.3, 0.2], full_output=True,
-                            xtol=1e-14)
-    assert ier == 1, msg
-    assert np.max(np.abs(eqs(z))) < 1e-12
+    z = fsolve(eqs, [gamma + 0.03, 1.0, 1.0, 0.3, 0.2], xtol=1e-14, full_output=True)[0]
+    # Judge convergence by the residual (fsolve may report xtol as too tight
+    # once it sits at rounding level).
+    assert np.max(np.abs(eqs(z))) < 1e-12, eqs(z)
     return build(z)
 
 

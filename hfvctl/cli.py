@@ -1,0 +1,405 @@
+"""Command-line interface: ``hfvctl <command> ...``.
+
+The CLI only parses arguments and does file I/O; every number comes from the
+library. Exit status: 0 success, 2 bad input (one line on stderr), 3 a
+simulation that diverged (one line "diverged at t = … s (…)" on stderr; the
+time histories up to that point are still written).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import io
+import json
+import math
+import os
+import sys
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["main"]
+
+EXIT_BAD_INPUT = 2
+EXIT_DIVERGED = 3
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # one line, exit 2 (argparse prints usage too)
+        self.exit(EXIT_BAD_INPUT, f"hfvctl: error: {message}\n")
+
+
+def _finite_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"must be finite, got {text!r}")
+    return value
+
+
+def _positive_float(text: str) -> float:
+    value = _finite_float(text)
+    if value <= 0:
+        raise argparse.ArgumentTypeError(f"must be positive, got {text!r}")
+    return value
+
+
+def _params(args):
+    from hfvctl.params import HFVParams, load_params
+
+    return load_params(args.params) if getattr(args, "params", None) else HFVParams()
+
+
+def _json_default(o):
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, (np.floating, np.integer)):
+        return o.item()
+    if isinstance(o, complex):
+        return [o.real, o.imag]
+    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
+
+
+def _dumps(obj) -> str:
+    return json.dumps(obj, indent=2, default=_json_default, allow_nan=True) + "\n"
+
+
+def _write_json(path: Path, obj) -> Path:
+    from hfvctl._io import atomic_write_text
+
+    atomic_write_text(path, _dumps(obj))
+    return path
+
+
+def _progress_printer(label: str):
+    def progress(t, t_final):
+        print(f"  {label}: t = {t:6.1f} / {t_final:g} s", file=sys.stderr, flush=True)
+    return progress
+
+
+# ---------------------------------------------------------------- commands
+
+def cmd_trim(args) -> int:
+    from hfvctl.trim import trim_cruise
+
+    tr = trim_cruise(args.V, args.h, _params(args), math.radians(args.gamma))
+    d = tr.as_dict()
+    if args.json:
+        sys.stdout.write(_dumps(d))
+        return 0
+    print(f"Trim at V = {tr.V:g} ft/s, h = {tr.h:g} ft, gamma = {args.gamma:g} deg")
+    print(f"  alpha    = {d['alpha_deg']:.4f} deg")
+    print(f"  theta    = {d['theta_deg']:.4f} deg")
+    print(f"  Phi      = {d['Phi']:.4f}")
+    print(f"  delta_e  = {d['delta_e_deg']:.3f} deg")
+    print(f"  eta1     = {d['eta1']:.4f}")
+    print(f"  eta2     = {d['eta2']:.4f}")
+    print(f"  residual = {d['residual']:.2e}")
+    return 0
+
+
+def _linearization_summary(args) -> dict:
+    from hfvctl.trim import linearize_cruise, modal_summary, trim_cruise
+
+    tr = trim_cruise(args.V, args.h, _params(args))
+    lin = linearize_cruise(trim=tr)
+    ms = modal_summary(lin)
+    return {
+        "V": tr.V, "h": tr.h,
+        "modes": [{"label": m.label, "real": m.eigenvalue.real, "imag": m.eigenvalue.imag,
+                   "damping": m.damping, "frequency": m.frequency,
+                   "dominant_state": m.dominant_state} for m in ms.modes],
+        "zeros_delta_e_to_h": [[z.real, z.imag] for z in ms.zeros_de_h],
+        "zeros_Phi_delta_e_to_V_h": [[z.real, z.imag] for z in ms.zeros_mimo],
+        "A": lin.A, "B": lin.B, "states": list(lin.state_labels),
+        "inputs": list(lin.input_labels),
+    }
+
+
+def _cplx(re, im) -> str:
+    return f"{re:+.4f}" if abs(im) < 1e-12 else f"{re:+.4f} {im:+.4f}j"
+
+
+def cmd_linearize(args) -> int:
+    d = _linearization_summary(args)
+    if args.json:
+        sys.stdout.write(_dumps(d))
+        return 0
+    print(f"Open-loop modes at V = {d['V']:g} ft/s, h = {d['h']:g} ft (1/s)")
+    print(f"  {'mode':<14}{'eigenvalue':>24}{'damping':>10}{'|λ| rad/s':>11}")
+    for m in d["modes"]:
+        print(f"  {m['label']:<14}{_cplx(m['real'], m['imag']):>24}{m['damping']:>10.4f}"
+              f"{m['frequency']:>11.4f}")
+    print("Transmission zeros delta_e -> h: "
+          + ", ".join(_cplx(*z) for z in d["zeros_delta_e_to_h"]))
+    print("Transmission zeros (Phi, delta_e) -> (V, h): "
+          + (", ".join(_cplx(*z) for z in d["zeros_Phi_delta_e_to_V_h"]) or "none"))
+    return 0
+
+
+def cmd_filters(args) -> int:
+    from hfvctl.reference import analyze_filter
+
+    a = analyze_filter()
+    if args.json:
+        sys.stdout.write(_dumps(a.as_dict()))
+        return 0
+    print("Reference filters V_ref/V_c = h_ref/h_c = wn^2/(s^2 + 2 zeta wn s + wn^2)")
+    print("  poles             : " + ", ".join(_cplx(p.real, p.imag) for p in a.poles))
+    print(f"  damping           : {a.damping:.4f}")
+    print(f"  natural frequency : {a.natural_frequency:.4f} rad/s")
+    print(f"  bandwidth (-3 dB) : {a.bandwidth:.5f} rad/s")
+    print(f"  DC gain           : {a.dc_gain:.6f}")
+    for k in ("RiseTime", "SettlingTime", "Overshoot", "PeakTime"):
+        unit = " %" if k == "Overshoot" else " s"
+        print(f"  {k:<18}: {a.step_info[k]:.4g}{unit}")
+    return 0
+
+
+def cmd_figure(args) -> int:
+    from hfvctl.figures import figure_actuators, save_figure
+
+    out = Path(args.out)
+    path = save_figure(figure_actuators(), out / "fig1_actuators.png")
+    print(f"wrote {path}")
+    return 0
+
+
+def cmd_stability(args) -> int:
+    from hfvctl.stability import local_stability
+
+    ls = local_stability(args.preset, _params(args))
+    if args.json:
+        sys.stdout.write(_dumps({"preset": ls.preset, "stable": ls.stable,
+                                 "eigenvalues": ls.as_rows()}))
+        return 0
+    print(f"Proportional part of preset '{ls.preset}' (N̂ = 0, c = 0) closed around the plant "
+          "at the 7700 ft/s, 85000 ft trim:")
+    for row in ls.as_rows():
+        print(f"  {_cplx(row['real'], row['imag']):>24}  (dominant: {row['dominant']})")
+    if ls.stable:
+        print("locally stable: every eigenvalue in the left half plane")
+    else:
+        print(f"UNSTABLE: {len(ls.unstable)} eigenvalue(s) in the right half plane — "
+              "the loop leaves the trim within seconds")
+    return 0
+
+
+def _csv_text(result) -> str:
+    from hfvctl.closedloop import OUTPUT_UNITS
+
+    buf = io.StringIO()
+    w = csv.writer(buf)
+    names = list(result.output_labels)
+    w.writerow(["t [s]"] + [f"{n} [{OUTPUT_UNITS.get(n, '-')}]" for n in names])
+    data = np.vstack([result.t, result.outputs]).T
+    for row in data:
+        w.writerow([f"{v:.10g}" for v in row])
+    return buf.getvalue()
+
+
+def _write_run(result, out: Path, figures: bool) -> list[Path]:
+    from hfvctl._io import atomic_write_text
+    from hfvctl.figures import figure_states_controls, figure_tracking, save_figure
+    from hfvctl.metrics import compute_metrics
+
+    out.mkdir(parents=True, exist_ok=True)
+    sc = result.scenario
+    stem = f"{sc.case}_{sc.controller}"
+    written = [out / f"{stem}.csv"]
+    atomic_write_text(written[0], _csv_text(result))
+    if figures and result.t.size > 1:
+        by = {sc.controller: result}
+        written.append(save_figure(figure_tracking(by, sc.case), out / f"{stem}_tracking.png"))
+        written.append(save_figure(figure_states_controls(by, sc.case),
+                                   out / f"{stem}_states_controls.png"))
+    written.append(_write_json(out / "metrics.json", compute_metrics(result)))
+    return written
+
+
+def _solver(args):
+    from hfvctl.scenarios import SolverSettings
+
+    return SolverSettings(method=args.method, rtol=args.rtol)
+
+
+def cmd_simulate(args) -> int:
+    from hfvctl.scenarios import Scenario, run
+
+    scenario = Scenario(case=args.case, controller=args.controller, preset=args.preset,
+                        t_final=args.t_final, solver=_solver(args),
+                        sample_rate=args.sample_rate, params=_params(args))
+    result = run(scenario, backend=args.backend,
+                 progress=_progress_printer(scenario.label()))
+    written = _write_run(result, Path(args.out), figures=not args.no_figures)
+    for p in written:
+        print(f"wrote {p}")
+    if not result.ok:
+        print(result.message, file=sys.stderr)
+        return EXIT_DIVERGED
+    m = json.loads(Path(args.out, "metrics.json").read_text())
+    print(f"{scenario.label()}: e_V(t_final) = {m['e_V']['final']:.3g} ft/s, "
+          f"e_h(t_final) = {m['e_h']['final']:.3g} ft, wall {result.wall_time:.1f} s")
+    return 0
+
+
+def _comparison(args, out: Path):
+    from hfvctl.figures import (
+        figure_error_summary,
+        figure_states_controls,
+        figure_tracking,
+        save_figure,
+    )
+    from hfvctl.study import comparison_metrics, comparison_table, conclusions, run_comparison
+
+    def on_done(k, n, res):
+        print(f"[{k}/{n}] {res.scenario.label()}: {res.status} in {res.wall_time:.1f} s",
+              file=sys.stderr, flush=True)
+
+    results = run_comparison(preset=args.preset, t_final=args.t_final, solver=_solver(args),
+                             backend=args.backend, jobs=args.jobs, on_done=on_done,
+                             sample_rate=args.sample_rate, params=_params(args))
+    metrics = comparison_metrics(results)
+    out.mkdir(parents=True, exist_ok=True)
+    _write_json(out / "metrics.json", metrics)
+    print(f"wrote {out / 'metrics.json'}")
+    if not args.no_figures:
+        for case, by in results.items():
+            if all(r.t.size > 1 for r in by.values()):
+                save_figure(figure_tracking(by, case), out / f"{case}_tracking.png")
+                save_figure(figure_states_controls(by, case), out / f"{case}_states_controls.png")
+        save_figure(figure_error_summary(results), out / "error_summary.png")
+        print(f"wrote figures to {out}")
+    table = comparison_table(metrics)
+    text = table + "\n\n" + "\n".join(conclusions(metrics)) + "\n"
+    from hfvctl._io import atomic_write_text
+
+    atomic_write_text(out / "comparison.txt", text)
+    print(text)
+    failed = [r for by in results.values() for r in by.values() if not r.ok]
+    for r in failed:
+        print(f"{r.scenario.label()}: {r.message}", file=sys.stderr)
+    return EXIT_DIVERGED if failed else 0
+
+
+def cmd_compare(args) -> int:
+    return _comparison(args, Path(args.out))
+
+
+def cmd_reproduce(args) -> int:
+    from hfvctl._io import atomic_write_text
+    from hfvctl.figures import figure_actuators, save_figure
+    from hfvctl.reference import analyze_filter
+    from hfvctl.stability import local_stability
+    from hfvctl.trim import table1_comparison
+
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    print(f"wrote {save_figure(figure_actuators(), out / 'fig1_actuators.png')}")
+    rows = table1_comparison()
+    lines = [f"{'state':<10}{'unit':<20}{'paper':>12}{'hfvctl':>14}{'difference':>13}"]
+    for r in rows:
+        lines.append(f"{r['state']:<10}{r['unit']:<20}{r['paper']:>12.6g}{r['hfvctl']:>14.6g}"
+                     f"{r['difference']:>13.3g}")
+    table1 = "\n".join(lines) + "\n"
+    atomic_write_text(out / "table1.txt", table1)
+    print("Table 1 (initial states): paper vs this model's trim\n" + table1)
+    stab = {p: local_stability(p) for p in ("paper", "tuned")}
+    _write_json(out / "stability.json", {p: {"stable": s.stable, "eigenvalues": s.as_rows()}
+                                         for p, s in stab.items()})
+    for p, s in stab.items():
+        worst = max(s.eigenvalues.real)
+        print(f"preset {p}: proportional loop {'stable' if s.stable else 'UNSTABLE'} "
+              f"(largest real part {worst:+.3g} 1/s)")
+    _write_json(out / "filters.json", analyze_filter().as_dict())
+    return _comparison(args, out)
+
+
+# ---------------------------------------------------------------- parser
+
+def _parser() -> argparse.ArgumentParser:
+    from hfvctl.actuators import ACTUATOR_CASES
+    from hfvctl.controllers import CONTROLLERS, PRESETS
+    from hfvctl.scenarios import _METHODS, BACKENDS
+
+    p = _Parser(prog="hfvctl", description="Hypersonic flight vehicle control (Dong et al. "
+                "2021): trim, linearisation, AATC vs CATC simulations.")
+    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    def condition(sp):
+        sp.add_argument("--V", type=_positive_float, default=7700.0, help="speed [ft/s]")
+        sp.add_argument("--h", type=_finite_float, default=85000.0, help="altitude [ft]")
+        sp.add_argument("--params", help="parameter file (.toml or .json)")
+        sp.add_argument("--json", action="store_true", help="print JSON")
+
+    sp = sub.add_parser("trim", help="trim at a flight condition")
+    condition(sp)
+    sp.add_argument("--gamma", type=_finite_float, default=0.0, help="flight-path angle [deg]")
+    sp.set_defaults(func=cmd_trim)
+
+    sp = sub.add_parser("linearize", help="linearise at trim: modes and zeros")
+    condition(sp)
+    sp.set_defaults(func=cmd_linearize)
+
+    sp = sub.add_parser("filters", help="reference filter analysis")
+    sp.add_argument("--json", action="store_true")
+    sp.set_defaults(func=cmd_filters)
+
+    sp = sub.add_parser("figure", help="draw a figure")
+    sp.add_argument("which", choices=["actuators"])
+    sp.add_argument("--out", required=True, help="output directory")
+    sp.set_defaults(func=cmd_figure)
+
+    sp = sub.add_parser("stability", help="local stability of a preset's proportional part")
+    sp.add_argument("--preset", choices=list(PRESETS), default="tuned")
+    sp.add_argument("--params", help="parameter file (.toml or .json)")
+    sp.add_argument("--json", action="store_true")
+    sp.set_defaults(func=cmd_stability)
+
+    def run_options(sp, t_final=200.0):
+        sp.add_argument("--preset", choices=list(PRESETS), default="tuned")
+        sp.add_argument("--t-final", type=_positive_float, default=t_final, help="horizon [s]")
+        sp.add_argument("--backend", choices=list(BACKENDS), default="fast")
+        sp.add_argument("--method", choices=list(_METHODS), default="LSODA",
+                        help="solve_ivp method")
+        sp.add_argument("--rtol", type=_positive_float, default=1e-8)
+        sp.add_argument("--sample-rate", type=_positive_float, default=20.0,
+                        help="output samples per second [Hz]")
+        sp.add_argument("--params", help="parameter file (.toml or .json)")
+        sp.add_argument("--no-figures", action="store_true")
+        sp.add_argument("--out", required=True, help="output directory")
+
+    sp = sub.add_parser("simulate", help="one closed-loop run")
+    sp.add_argument("--case", choices=list(ACTUATOR_CASES), default="ideal")
+    sp.add_argument("--controller", choices=list(CONTROLLERS), default="aatc")
+    run_options(sp)
+    sp.set_defaults(func=cmd_simulate)
+
+    jobs = max(1, min(2, os.cpu_count() or 1))
+    for name, func, helptext in (("compare", cmd_compare, "3 cases × AATC/CATC"),
+                                 ("reproduce", cmd_reproduce, "everything the paper shows")):
+        sp = sub.add_parser(name, help=helptext)
+        run_options(sp)
+        sp.add_argument("--jobs", type=int, default=jobs, help="parallel runs")
+        sp.set_defaults(func=func)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``hfvctl`` console script; returns the exit status."""
+    parser = _parser()
+    args = parser.parse_args(argv)
+    if getattr(args, "jobs", 1) < 1:
+        parser.error(f"--jobs must be >= 1, got {args.jobs}")
+    try:
+        return int(args.func(args) or 0)
+    except (ValueError, FileNotFoundError, OSError) as exc:
+        print(f"hfvctl: error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+
+
+if __name__ == "__main__":
+    sys.exit(main())

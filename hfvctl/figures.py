@@ -1,0 +1,199 @@
+"""Figures like the paper's: Fig. 1 (actuator curves) and Figs. 3-6 analogues.
+
+Computing is separate from plotting: :func:`fig1_curves` returns data;
+every ``plot_*`` function draws on the ``ax`` it is given and returns what
+it drew; ``figure_*`` functions lay out whole figures from those.
+Angles are plotted in degrees (the axis labels say so).
+
+Examples
+--------
+>>> import matplotlib
+>>> matplotlib.use("Agg")
+>>> from hfvctl.figures import figure_actuators
+>>> fig = figure_actuators()
+>>> len(fig.axes)
+2
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib.pyplot as plt
+import numpy as np
+from scipy.integrate import solve_ivp
+
+from hfvctl._io import atomic_write
+from hfvctl.actuators import (
+    FIG1_BOUC_WEN,
+    FIG1_DEADZONE,
+    BoucWenParams,
+    DeadZoneParams,
+    bouc_wen_ell_rate,
+    bouc_wen_output,
+    deadzone,
+)
+
+__all__ = ["fig1_curves", "plot_deadzone", "plot_hysteresis", "figure_actuators",
+           "plot_signal", "figure_tracking", "figure_states_controls", "figure_error_summary",
+           "save_figure", "CONTROLLER_STYLE"]
+
+#: Line style of each controller in comparison figures.
+CONTROLLER_STYLE = {"aatc": dict(color="C0", lw=1.4, label="AATC"),
+                    "catc": dict(color="C3", lw=1.1, ls="--", label="CATC")}
+_DEG = 180.0 / np.pi
+
+
+def fig1_curves(deadzone_params: DeadZoneParams = FIG1_DEADZONE,
+                bouc_wen: BoucWenParams = FIG1_BOUC_WEN, amplitude: float = 4.0,
+                frequency: float = 2.0, periods: float = 2.0, n: int = 2001) -> dict:
+    """Input–output curves of Fig. 1: u(t) = A sin(ω t) through both models.
+
+    u̇ is known analytically, so ℓ̇ = u̇ − c|u̇||ℓ|^(n−1)ℓ − ω u̇|ℓ|^n is
+    integrated directly from ℓ(0) = 0 (no servo).
+    Returns ``{"t", "u", "deadzone", "ell", "hysteresis"}``.
+    """
+    t = np.linspace(0.0, periods * 2 * np.pi / frequency, n)
+    u = amplitude * np.sin(frequency * t)
+    bw = bouc_wen
+
+    def rhs(tt, ell):
+        u_dot = amplitude * frequency * np.cos(frequency * tt)
+        return bouc_wen_ell_rate(u_dot, ell, bw.c, bw.omega, bw.n)
+
+    sol = solve_ivp(rhs, (t[0], t[-1]), [0.0], t_eval=t, rtol=1e-10, atol=1e-12)
+    ell = sol.y[0]
+    dz = deadzone_params
+    return {"t": t, "u": u,
+            "deadzone": deadzone(u, dz.u_a, dz.u_b, dz.k_r, dz.k_l),
+            "ell": ell, "hysteresis": bouc_wen_output(u, ell, bw.a, bw.b)}
+
+
+def plot_deadzone(ax, curves: dict):
+    """Dead-zone v(u) and the line v = u; returns the lines."""
+    u = curves["u"]
+    return [ax.plot(u, curves["deadzone"], color="C0", label="dead-zone v(u)")[0],
+            ax.plot(u, u, color="0.6", lw=0.8, ls=":", label="v = u")[0]]
+
+
+def plot_hysteresis(ax, curves: dict):
+    """Bouc–Wen v(u) loop; returns the lines."""
+    u = curves["u"]
+    return [ax.plot(u, curves["hysteresis"], color="C1", label="Bouc–Wen v(u)")[0],
+            ax.plot(u, u, color="0.6", lw=0.8, ls=":", label="v = u")[0]]
+
+
+def figure_actuators(curves: dict | None = None):
+    """Fig. 1: dead-zone and hysteresis input–output curves (paper's parameters)."""
+    curves = fig1_curves() if curves is None else curves
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(9, 3.8), constrained_layout=True)
+    plot_deadzone(a1, curves)
+    plot_hysteresis(a2, curves)
+    a1.set_title("Dead-zone, Eq. (3)")
+    a2.set_title("Bouc–Wen hysteresis, Eq. (4)")
+    for ax in (a1, a2):
+        ax.set_xlabel("u")
+        ax.set_ylabel("v(u)")
+        ax.grid(alpha=0.3)
+        ax.legend(loc="upper left", fontsize=8)
+    return fig
+
+
+def plot_signal(ax, results: dict, name: str, scale: float = 1.0, reference: str | None = None,
+                absolute: bool = False):
+    """Plot signal ``name`` of each result in ``{controller: SimulationResult}``.
+
+    ``reference`` adds that signal (from the first result) as a thin black
+    line; ``absolute`` plots |signal| (for log axes). Returns the lines.
+    """
+    lines = []
+    for controller, res in results.items():
+        y = res[name] * scale
+        style = CONTROLLER_STYLE.get(controller, dict(label=controller))
+        lines.append(ax.plot(res.t, np.abs(y) if absolute else y, **style)[0])
+    if reference is not None and results:
+        res = next(iter(results.values()))
+        lines.append(ax.plot(res.t, res[reference] * scale, color="k", lw=0.8, ls=":",
+                             label=reference)[0])
+    ax.grid(alpha=0.3)
+    return lines
+
+
+def _grid(rows: int, cols: int, title: str):
+    fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 2.6 * rows), sharex=True,
+                             constrained_layout=True)
+    fig.suptitle(title)
+    return fig, np.atleast_1d(axes).ravel()
+
+
+def figure_tracking(results: dict, case: str):
+    """Figs. 3/5 analogue: V, h with references, their errors, γ, θ, α."""
+    fig, ax = _grid(4, 2, f"Tracking and attitude — {case} actuators")
+    panels = [("V", 1.0, "V_ref", "V [ft/s]"), ("h", 1.0, "h_ref", "h [ft]"),
+              ("e_V", 1.0, None, "e_V [ft/s]"), ("e_h", 1.0, None, "e_h [ft]"),
+              ("gamma", _DEG, None, "γ [deg]"), ("theta", _DEG, None, "θ [deg]"),
+              ("alpha", _DEG, None, "α [deg]")]
+    for a, (name, scale, ref, label) in zip(ax, panels):
+        plot_signal(a, results, name, scale, ref)
+        a.set_ylabel(label)
+    ax[0].legend(fontsize=8)
+    plot_signal(ax[7], results, "e_V", absolute=True)
+    ax[7].set_yscale("log")
+    ax[7].set_ylabel("|e_V| [ft/s] (log)")
+    for a in ax[-2:]:
+        a.set_xlabel("t [s]")
+    return fig
+
+
+def figure_states_controls(results: dict, case: str):
+    """Figs. 4/6 analogue: flexible states, Φ and δe, and the N̂ estimates."""
+    fig, ax = _grid(3, 2, f"Flexible states, controls and estimates — {case} actuators")
+    panels = [("eta1", 1.0, "η1 [ft·slug^0.5/ft]"), ("eta2", 1.0, "η2 [ft·slug^0.5/ft]"),
+              ("Phi", 1.0, "Φ (delivered) [-]"), ("delta_e", _DEG, "δe (delivered) [deg]")]
+    for a, (name, scale, label) in zip(ax, panels):
+        plot_signal(a, results, name, scale)
+        a.set_ylabel(label)
+    ax[0].legend(fontsize=8)
+    for a, names in ((ax[4], ("Nhat_V", "Nhat_h")), (ax[5], ("Nhat_gamma", "Nhat_theta",
+                                                               "Nhat_Q"))):
+        for k, nm in enumerate(names):
+            for controller, res in results.items():
+                style = dict(CONTROLLER_STYLE.get(controller, {}))
+                style.update(color=f"C{k}", label=f"{nm} {controller.upper()}")
+                a.plot(res.t, res[nm], **style)
+        a.set_ylabel("N̂")
+        a.grid(alpha=0.3)
+        a.legend(fontsize=7)
+        a.set_xlabel("t [s]")
+    return fig
+
+
+def figure_error_summary(results: dict):
+    """|e_V| and |e_h| on log axes for every case and controller.
+
+    ``results`` is ``{case: {controller: SimulationResult}}``. Accurate
+    tracking shows as an error that keeps falling on the log axis.
+    """
+    fig, axes = plt.subplots(2, len(results), figsize=(4.2 * len(results), 5.6),
+                             sharex=True, sharey="row", constrained_layout=True, squeeze=False)
+    for j, (case, by_ctrl) in enumerate(results.items()):
+        for i, (name, unit) in enumerate((("e_V", "ft/s"), ("e_h", "ft"))):
+            ax = axes[i, j]
+            plot_signal(ax, by_ctrl, name, absolute=True)
+            ax.set_yscale("log")
+            ax.set_title(f"{case}: |{name}|")
+            if j == 0:
+                ax.set_ylabel(f"|{name}| [{unit}]")
+            if i == 1:
+                ax.set_xlabel("t [s]")
+    axes[0, 0].legend(fontsize=8)
+    fig.suptitle("Tracking error magnitude (log): AATC vs CATC")
+    return fig
+
+
+def save_figure(fig, path: str | Path, dpi: int = 120) -> Path:
+    """Save ``fig`` atomically (temporary file, then rename) and close it."""
+    path = Path(path)
+    atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=dpi, format=path.suffix[1:] or "png"))
+    plt.close(fig)
+    return path
