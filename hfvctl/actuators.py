@@ -26,6 +26,7 @@ Examples
 from __future__ import annotations
 
 import math
+import numbers
 from dataclasses import dataclass
 
 import control as ct
@@ -58,7 +59,7 @@ _SIGNALS = ("Phi", "delta_e")
 
 def _finite(owner: str, **values: float) -> None:
     for name, value in values.items():
-        if not isinstance(value, (int, float)) or not math.isfinite(value):
+        if not isinstance(value, numbers.Real) or not math.isfinite(value):
             raise ValueError(f"{owner}.{name} must be a finite number, got {value!r}")
 
 

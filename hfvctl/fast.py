@@ -175,6 +175,24 @@ def _compiled():
     return _COMPILED["rhs"], _COMPILED["jac"]
 
 
+def _entry_points(args, n: int):
+    """Compiled entry points of the fused rhs and Jacobian for these argument types.
+
+    Calling a numba dispatcher types every argument on every call (≈ 10 µs
+    for the nested constant tuples here); the entry point of the matching
+    overload skips that. Types are fixed per loop, so look them up once.
+    """
+    import numba
+
+    rhs_c, jac_c = _compiled()
+    x, dx = np.zeros(n), np.zeros(n)
+    rhs_c(0.0, x, dx, *args)  # compiles or loads this signature
+    jac_c(0.0, x, np.zeros((n, n)), np.zeros(n), np.zeros(n), np.zeros(n), args)
+    rhs_key = tuple(numba.typeof(a) for a in (0.0, x, dx, *args))
+    jac_key = tuple(numba.typeof(a) for a in (0.0, x, np.zeros((n, n)), dx, dx, dx, args))
+    return rhs_c.overloads[rhs_key].entry_point, jac_c.overloads[jac_key].entry_point
+
+
 def _rebind(func, globals_):
     """Copy of ``func`` whose global names resolve in ``globals_``."""
     import types
@@ -236,17 +254,17 @@ def fuse(spec: ClosedLoopSpec, inputs: tuple[float, float, float, float, float],
     args = (inp, filt, C, p, A1, A2, off1, off2, ip)
 
     if engine == "numba":
-        rhs_c, jac_c = _compiled()
+        rhs_ep, jac_ep = _entry_points(args, n)
 
         def rhs(t, x):
             dx = np.empty(n)
-            rhs_c(float(t), x, dx, *args)
+            rhs_ep(float(t), np.ascontiguousarray(x, dtype=float), dx, *args)
             return dx
 
         def jac(t, x):
             J = np.empty((n, n))
-            jac_c(float(t), np.ascontiguousarray(x, dtype=float), J, np.empty(n), np.empty(n),
-                  np.empty(n), args)
+            jac_ep(float(t), np.ascontiguousarray(x, dtype=float), J, np.empty(n), np.empty(n),
+                   np.empty(n), args)
             return J
     else:
         def rhs(t, x):

@@ -76,7 +76,7 @@ class FilterAnalysis:
     natural_frequency: float
     """[rad/s]"""
     bandwidth: float
-    """−3 dB bandwidth [rad/s]."""
+    """Half-power (−3.01 dB) bandwidth [rad/s]."""
     dc_gain: float
     step_info: dict[str, float]
     """``control.step_info`` of the unit step response (times in s)."""
@@ -95,7 +95,9 @@ def analyze_filter(params: FilterParams | None = None) -> FilterAnalysis:
     wn, zeta, poles = ct.damp(sys, doprint=False)
     return FilterAnalysis(
         poles=np.asarray(poles), damping=float(zeta[0]), natural_frequency=float(wn[0]),
-        bandwidth=float(ct.bandwidth(sys)), dc_gain=float(np.real(ct.dcgain(sys))),
+        # half-power point (−3.0103 dB), not python-control's default of exactly −3 dB
+        bandwidth=float(ct.bandwidth(sys, dbdrop=-10.0 * np.log10(2.0))),
+        dc_gain=float(np.real(ct.dcgain(sys))),
         # a horizon past the peak (≈ 335 s for the defaults) so overshoot is seen
         step_info={k: float(v) for k, v in ct.step_info(
             sys, T=np.linspace(0.0, 40.0 / float(wn[0]), 8001)).items()})

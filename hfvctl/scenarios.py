@@ -326,6 +326,13 @@ def _fd_jacobian(fun: Callable, vectorized: bool) -> Callable:
     return jac
 
 
+def _counted(func: Callable, counter: list[int]) -> Callable:
+    def wrapped(*args):
+        counter[0] += 1
+        return func(*args)
+    return wrapped
+
+
 def run(scenario: Scenario, backend: str = "fast",
         progress: Callable[[float, float], None] | None = None,
         engine: str = "auto") -> SimulationResult:
@@ -365,13 +372,23 @@ def run(scenario: Scenario, backend: str = "fast",
     kwargs = dict(rtol=s.rtol, atol=_atol(labels, s), max_step=s.max_step,
                   events=events.functions())
     u_const = np.array(scenario.inputs, dtype=float)
+    jac_calls = [0]
 
     if backend == "interconnect":
+        calls = [0]
+        rhs = sys._rhs
+
+        def counted_rhs(t, x, u):
+            calls[0] += 1
+            return rhs(t, x, u)
+
+        sys._rhs = counted_rhs  # this instance only: counts the solver's calls
+
         def fun(t, x):
             return sys._rhs(t, x, u_const)
 
         if s.method in ("BDF", "Radau", "LSODA"):
-            kwargs["jac"] = _fd_jacobian(fun, vectorized=False)
+            kwargs["jac"] = _counted(_fd_jacobian(fun, vectorized=False), jac_calls)
         U = np.tile(u_const[:, None], (1, 2))
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", RuntimeWarning)
@@ -380,7 +397,8 @@ def run(scenario: Scenario, backend: str = "fast",
                 solve_ivp_kwargs=kwargs, ignore_errors=True, return_x=True)
         t, y, x = np.asarray(resp.time), np.asarray(resp.outputs), np.asarray(resp.states)
         success, message = resp.success, resp.message
-        stats = {}
+        # the FD Jacobian's n + 1 evaluations go through _rhs too
+        stats = {"nfev": calls[0] - jac_calls[0] * (len(x0) + 1), "njev": jac_calls[0]}
         out_labels = tuple(sys.output_labels)
     else:
         from hfvctl.fast import fuse
@@ -393,7 +411,7 @@ def run(scenario: Scenario, backend: str = "fast",
             return loop.rhs(t, x)
 
         if s.method in ("BDF", "Radau", "LSODA"):
-            kwargs["jac"] = loop.jac
+            kwargs["jac"] = _counted(loop.jac, jac_calls)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", RuntimeWarning)
             sol = solve_ivp(fun, (0.0, scenario.t_final), x0, method=s.method, t_eval=t_eval,
@@ -401,10 +419,11 @@ def run(scenario: Scenario, backend: str = "fast",
         t, x = sol.t, sol.y
         y = loop.outputs(t, x) if t.size else np.zeros((len(loop.output_labels), 0))
         success, message = sol.status >= 0, sol.message
-        stats = {"nfev": int(sol.nfev), "njev": int(sol.njev), "nlu": int(sol.nlu),
-                 "rhs_calls": calls[0], "engine": loop.engine}
+        stats = {"nfev": calls[0], "njev": jac_calls[0], "nlu": int(sol.nlu),
+                 "engine": loop.engine}
         out_labels = loop.output_labels
 
+    stats["rhs_evaluations"] = stats["nfev"] + stats["njev"] * (len(x0) + 1)
     finite = np.all(np.isfinite(y), axis=0) & np.all(np.isfinite(x), axis=0)
     if not np.all(finite):  # never hand back non-finite samples as results
         keep = int(np.argmin(finite))

@@ -150,7 +150,7 @@ def trim_cruise(V: float = 7700.0, h: float = 85000.0, params: HFVParams | None 
                 return_result=True, root_kwargs={"tol": 1e-14})
         states = np.asarray(op.states, dtype=float)
         inputs = np.asarray(op.inputs, dtype=float)
-        dx = plant._rhs(0.0, states, inputs)
+        dx = plant.dynamics(0.0, states, inputs)
         residual = float(np.max(np.abs(dx[_ZERO_DERIVS])))
         if not np.all(np.isfinite(dx)):
             residual = math.inf
@@ -210,10 +210,32 @@ def linearize_cruise(V: float = 7700.0, h: float = 85000.0,
     """
     trim = trim_cruise(V, h, params, gamma) if trim is None else trim
     plant = hfv_plant(trim.params)
-    lin = ct.linearize(plant, trim.states, trim.inputs, copy_names=True, name="hfv_lin")
-    return ct.ss(lin.A, lin.B, np.eye(9), np.zeros((9, 2)), name="hfv_lin",
+    A, B = _central_jacobians(plant, trim.states, trim.inputs)
+    return ct.ss(A, B, np.eye(9), np.zeros((9, 2)), name="hfv_lin",
                  states=list(STATE_NAMES), inputs=list(INPUT_NAMES),
                  outputs=list(STATE_NAMES))
+
+
+def _central_jacobians(plant, x, u, rel_step: float = 1e-5):
+    """∂f/∂x and ∂f/∂u by central differences with steps scaled to each variable.
+
+    ``control.linearize`` uses one forward step (1e-6) for every variable;
+    with h ≈ 85000 ft that leaves ~1e-5 relative error in the h column. Steps
+    of ``rel_step``·max(|z|, 1) and central differences give O(step²).
+    """
+    def column(fun, z, j):
+        step = rel_step * max(abs(z[j]), 1.0)
+        zp, zm = z.copy(), z.copy()
+        zp[j] += step
+        zm[j] -= step
+        return (fun(zp) - fun(zm)) / (2.0 * step)
+
+    x, u = np.asarray(x, dtype=float), np.asarray(u, dtype=float)
+    A = np.column_stack([column(lambda z: plant.dynamics(0.0, z, u), x, j)
+                         for j in range(x.size)])
+    B = np.column_stack([column(lambda z: plant.dynamics(0.0, x, z), u, j)
+                         for j in range(u.size)])
+    return A, B
 
 
 #: The paper's Table 1 (initial states), in its own units.
