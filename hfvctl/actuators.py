@@ -25,6 +25,7 @@ Examples
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import numbers
 from dataclasses import dataclass
@@ -324,12 +325,13 @@ class ActuatorSpec:
         return _clip(v, self.limits)
 
 
-def case_actuators(case: str, limits: dict[str, ActuatorLimits] | None = None
-                   ) -> dict[str, ActuatorSpec]:
+def case_actuators(case: str, limits: dict[str, ActuatorLimits] | None = None,
+                   servo_tau: float | None = None) -> dict[str, ActuatorSpec]:
     """Actuator specs ``{"Phi": .., "delta_e": ..}`` of a paper case.
 
     ``case`` is ``ideal``, ``deadzone`` (Case 1, Eq. 61-62) or
-    ``hysteresis`` (Case 2, Eq. 63-64).
+    ``hysteresis`` (Case 2, Eq. 63-64); ``servo_tau`` [s] replaces the
+    Bouc–Wen servo time constant (default 0.03 s).
     """
     if case not in ACTUATOR_CASES:
         raise ValueError(f"unknown actuator case {case!r}; expected one of {ACTUATOR_CASES}")
@@ -337,7 +339,10 @@ def case_actuators(case: str, limits: dict[str, ActuatorLimits] | None = None
     unknown = set(limits) - set(_SIGNALS)
     if unknown:
         raise ValueError(f"unknown actuator signal(s) in limits: {sorted(unknown)}")
+    bouc_wen = dict(CASE2_HYSTERESIS)
+    if servo_tau is not None:
+        bouc_wen = {s: dataclasses.replace(bw, tau=servo_tau) for s, bw in bouc_wen.items()}
     return {s: ActuatorSpec(kind=case, deadzone=CASE1_DEADZONE[s],
-                            bouc_wen=CASE2_HYSTERESIS[s],
+                            bouc_wen=bouc_wen[s],
                             limits=limits.get(s, ActuatorLimits()))
             for s in _SIGNALS}

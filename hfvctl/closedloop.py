@@ -68,6 +68,8 @@ class ClosedLoopSpec:
         Reference filter settings.
     limits : dict, optional
         Actuator saturation / rate limits per signal.
+    servo_tau : float
+        Time constant of the hysteresis actuators' servo [s] (SPEC 5.3).
     """
 
     controller: str = "aatc"
@@ -79,6 +81,7 @@ class ClosedLoopSpec:
     h0: float = 85000.0
     filters: FilterParams = field(default_factory=FilterParams)
     limits: dict[str, ActuatorLimits] | None = field(default=None, compare=False)
+    servo_tau: float = 0.03
 
     def __post_init__(self) -> None:
         if self.controller not in CONTROLLERS:
@@ -117,7 +120,7 @@ class ClosedLoopSpec:
     @functools.cached_property
     def actuator_specs(self) -> dict[str, ActuatorSpec]:
         """Actuator description per signal."""
-        return case_actuators(self.actuators, self.limits)
+        return case_actuators(self.actuators, self.limits, self.servo_tau)
 
     def build(self, name: str = "closed_loop") -> ct.InterconnectedSystem:
         """Join the blocks with :func:`control.interconnect` by signal name."""

@@ -132,6 +132,10 @@ class Scenario:
     design : ControllerParams, optional
         Custom controller design (replaces the preset).
     envelope : Envelope
+    servo_tau : float
+        Servo time constant of the hysteresis actuators [s]; results change
+        by < 0.5 % for τ from 0.02 to 0.1 s (SPEC 5.3, measured by
+        ``analysis/solver_sensitivity.py``).
     """
 
     case: str = "ideal"
@@ -150,6 +154,7 @@ class Scenario:
     params: HFVParams = field(default_factory=HFVParams)
     design: ControllerParams | None = None
     envelope: Envelope = field(default_factory=Envelope)
+    servo_tau: float = 0.03
 
     def __post_init__(self) -> None:
         if self.case not in ACTUATOR_CASES:
@@ -164,6 +169,7 @@ class Scenario:
         _positive("Scenario", "sample_rate", self.sample_rate)
         _positive("Scenario", "V_c", self.V_c)
         _positive("Scenario", "V0", self.V0)
+        _positive("Scenario", "servo_tau", self.servo_tau)
         for n in ("h_c", "h0", "d_V", "d_gamma", "d_Q"):
             v = getattr(self, n)
             if not isinstance(v, (int, float)) or not math.isfinite(v):
@@ -177,7 +183,7 @@ class Scenario:
     def closed_loop(self) -> ClosedLoopSpec:
         """The closed loop this scenario runs."""
         return ClosedLoopSpec(self.controller, self.case, self.preset, self.params, self.design,
-                              self.V0, self.h0)
+                              self.V0, self.h0, servo_tau=self.servo_tau)
 
     def replace(self, **changes) -> Scenario:
         """Copy with fields changed."""

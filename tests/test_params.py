@@ -6,9 +6,9 @@ import json
 import math
 import re
 
+import oracle
 import pytest
 
-import oracle
 from hfvctl.params import PROVENANCE, HFVParams, load_params, save_params
 
 # SPEC section 2 default parameter table, typed from SPEC.md (not from the code).

@@ -3,10 +3,10 @@
 import math
 
 import numpy as np
-import pytest
-
 import oracle
+import pytest
 from conftest import SPEC_STATES
+
 from hfvctl.params import HFVParams
 from hfvctl.plant import PLANT_OUTPUTS, hfv_plant
 

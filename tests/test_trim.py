@@ -4,11 +4,11 @@ linearisation vs finite differences of the oracle, modes and zeros."""
 import math
 
 import numpy as np
+import oracle
 import pytest
 import scipy.linalg
-
-import oracle
 from conftest import SPEC_STATES
+
 from hfvctl.params import HFVParams
 from hfvctl.trim import calibrate_flexible_forcing, linearize_cruise, modal_summary, trim_cruise
 
