@@ -238,5 +238,5 @@ if __name__ == "__main__":
     u = {'Phi': TRIM_PHI, 'delta_e': TRIM_DE}
     dx = plant_rhs(x, u, P)
     for k, v in dx.items():
-        print('d%-9s/dt = % .3e' % (k, v))
-    print('max |derivative| = %.3e' % max(abs(v) for v in dx.values()))
+        print(f'd{k:<9s}/dt = {v: .3e}')
+    print(f'max |derivative| = {max(abs(v) for v in dx.values()):.3e}')
