@@ -183,8 +183,10 @@ def cmd_stability(args) -> int:
     if ls.stable:
         print("locally stable: every eigenvalue in the left half plane")
     else:
-        print(f"UNSTABLE: {len(ls.unstable)} eigenvalue(s) in the right half plane — "
-              "the loop leaves the trim within seconds")
+        fastest = float(np.max(ls.unstable.real))
+        print(f"UNSTABLE: {len(ls.unstable)} eigenvalue(s) in the right half plane; "
+              f"the fastest grows e-fold every {1.0 / fastest:.3g} s" if fastest > 0 else
+              f"UNSTABLE: {len(ls.unstable)} eigenvalue(s) on the imaginary axis")
     return 0
 
 

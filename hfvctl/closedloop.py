@@ -163,8 +163,16 @@ class ClosedLoopSpec:
         """Initial state vector of ``sys`` (built by :meth:`build`), filled by name."""
         x0 = np.zeros(sys.nstates)
         index = {lab: k for k, lab in enumerate(sys.state_labels)}
+        blocks = {s.name: s for s in sys.syslist}
         for block, values in self.block_initial_states().items():
-            sub = next(s for s in sys.syslist if s.name == block)
+            sub = blocks.get(block)
+            if sub is None:
+                raise ValueError(f"the closed loop has no block named {block!r}; "
+                                 f"its blocks are {sorted(blocks)}")
+            if sub.nstates != len(values):
+                raise ValueError(f"block {block!r} has {sub.nstates} states, the spec's "
+                                 f"{self.actuators!r} case expects {len(values)}: set them "
+                                 "by name instead")
             for lab, v in zip(sub.state_labels, values):
                 x0[index[f"{block}_{lab}"]] = v
         return x0

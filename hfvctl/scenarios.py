@@ -78,6 +78,11 @@ class SolverSettings:
     max_step: float = math.inf
     """Largest step [s]."""
 
+    def atol_for(self, state_labels) -> np.ndarray:
+        """Absolute tolerance per state of a closed loop (labels as ``interconnect`` names them)."""
+        return np.array([self.atol_large if lab in _LARGE_STATES else self.atol
+                         for lab in state_labels])
+
     def __post_init__(self) -> None:
         if self.method not in _METHODS:
             raise ValueError(f"unknown solver method {self.method!r}; expected one of {_METHODS}")
@@ -303,8 +308,7 @@ class _Events:
 
 
 def _atol(labels, solver: SolverSettings) -> np.ndarray:
-    return np.array([solver.atol_large if lab in _LARGE_STATES else solver.atol
-                     for lab in labels])
+    return solver.atol_for(labels)
 
 
 def _fd_jacobian(fun: Callable, vectorized: bool) -> Callable:
