@@ -75,8 +75,9 @@ def _write_json(path: Path, obj) -> Path:
 
 
 def _progress_printer(label: str):
+    # progress goes to stdout: stderr carries only the error or divergence line
     def progress(t, t_final):
-        print(f"  {label}: t = {t:6.1f} / {t_final:g} s", file=sys.stderr, flush=True)
+        print(f"  {label}: t = {t:6.1f} / {t_final:g} s", flush=True)
     return progress
 
 
@@ -259,7 +260,7 @@ def _comparison(args, out: Path):
 
     def on_done(k, n, res):
         print(f"[{k}/{n}] {res.scenario.label()}: {res.status} in {res.wall_time:.1f} s",
-              file=sys.stderr, flush=True)
+              flush=True)
 
     results = run_comparison(preset=args.preset, t_final=args.t_final, solver=_solver(args),
                              backend=args.backend, jobs=args.jobs, on_done=on_done,
@@ -393,7 +394,10 @@ def _parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``hfvctl`` console script; returns the exit status."""
     parser = _parser()
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # argparse: --help (0) or a usage error (2, one line)
+        return int(exc.code or 0)
     if getattr(args, "jobs", 1) < 1:
         parser.error(f"--jobs must be >= 1, got {args.jobs}")
     try:

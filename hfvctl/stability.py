@@ -33,7 +33,7 @@ from hfvctl.controllers import (
 from hfvctl.model import STATE_NAMES
 from hfvctl.params import HFVParams
 from hfvctl.plant import hfv_plant
-from hfvctl.trim import _participation, trim_cruise
+from hfvctl.trim import _participation, central_jacobian, trim_cruise
 
 __all__ = ["LocalStability", "proportional_part", "local_stability"]
 
@@ -104,8 +104,10 @@ def local_stability(preset: str | ControllerParams = "tuned",
     loop = ct.interconnect([plant, feedback], inplist=[], outlist=list(STATE_NAMES),
                            outputs=list(STATE_NAMES), name="proportional_loop",
                            check_unused=False)
-    lin = ct.linearize(loop, trim.states, [])
-    eigvals, part = _participation(lin.A)
+    A = central_jacobian(lambda x: loop.dynamics(0.0, x, []), trim.states)
+    lin = ct.ss(A, np.zeros((9, 0)), np.eye(9), np.zeros((9, 0)), states=list(STATE_NAMES),
+                outputs=list(STATE_NAMES), name="proportional_loop_lin")
+    eigvals, part = _participation(A)
     order = np.argsort(-eigvals.real)
     eigvals, part = eigvals[order], part[:, order]
     dominant = tuple(STATE_NAMES[int(np.argmax(part[:, k]))] for k in range(len(eigvals)))

@@ -216,25 +216,29 @@ def linearize_cruise(V: float = 7700.0, h: float = 85000.0,
                  outputs=list(STATE_NAMES))
 
 
-def _central_jacobians(plant, x, u, rel_step: float = 1e-5):
-    """∂f/∂x and ∂f/∂u by central differences with steps scaled to each variable.
+def central_jacobian(fun, z, rel_step: float = 1e-5) -> np.ndarray:
+    """∂fun/∂z by central differences with steps ``rel_step``·max(|z_j|, 1).
 
     ``control.linearize`` uses one forward step (1e-6) for every variable;
-    with h ≈ 85000 ft that leaves ~1e-5 relative error in the h column. Steps
-    of ``rel_step``·max(|z|, 1) and central differences give O(step²).
+    with h ≈ 85000 ft that leaves ~1e-5 relative error in the h column.
+    Steps scaled to each variable and central differences give O(step²).
     """
-    def column(fun, z, j):
+    z = np.asarray(z, dtype=float)
+    cols = []
+    for j in range(z.size):
         step = rel_step * max(abs(z[j]), 1.0)
         zp, zm = z.copy(), z.copy()
         zp[j] += step
         zm[j] -= step
-        return (fun(zp) - fun(zm)) / (2.0 * step)
+        cols.append((np.asarray(fun(zp)) - np.asarray(fun(zm))) / (2.0 * step))
+    return np.column_stack(cols)
 
+
+def _central_jacobians(plant, x, u):
+    """(A, B) of ``plant`` at (x, u) by :func:`central_jacobian`."""
     x, u = np.asarray(x, dtype=float), np.asarray(u, dtype=float)
-    A = np.column_stack([column(lambda z: plant.dynamics(0.0, z, u), x, j)
-                         for j in range(x.size)])
-    B = np.column_stack([column(lambda z: plant.dynamics(0.0, x, z), u, j)
-                         for j in range(u.size)])
+    A = central_jacobian(lambda z: plant.dynamics(0.0, z, u), x)
+    B = central_jacobian(lambda z: plant.dynamics(0.0, x, z), u)
     return A, B
 
 
