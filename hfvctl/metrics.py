@@ -99,7 +99,7 @@ def chattering(t, u, window: tuple[float, float]) -> tuple[float, float]:
     signs = signs[signs != 0]
     changes = int(np.count_nonzero(signs[1:] != signs[:-1]))
     span = t[sel][-1] - t[sel][0]
-    return changes / span, float(math.sqrt(np.mean(r * r)))
+    return float(changes / span), float(math.sqrt(np.mean(r * r)))
 
 
 def compute_metrics(result, sample_times=SAMPLE_TIMES, after: float = 20.0,
