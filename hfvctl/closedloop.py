@@ -159,20 +159,33 @@ class ClosedLoopSpec:
             "hfv": np.array(tr.states, dtype=float),
         }
 
-    def initial_state(self, sys: ct.InterconnectedSystem) -> np.ndarray:
-        """Initial state vector of ``sys`` (built by :meth:`build`), filled by name."""
+    def initial_state(self, sys: ct.InterconnectedSystem, skip_unknown: bool = False
+                      ) -> np.ndarray:
+        """Initial state vector of ``sys``, filled block by block and state by name.
+
+        ``sys`` is the system of :meth:`build` or one joined by hand from
+        blocks with the standard names (``V_filter``, ``h_filter``,
+        ``controller``, ``Phi_actuator``, ``delta_e_actuator``, ``hfv``). A
+        block that is missing or whose states differ from this spec's (a
+        block of your own) raises ``ValueError``, unless ``skip_unknown``:
+        then its states stay zero for you to set by name.
+        """
         x0 = np.zeros(sys.nstates)
         index = {lab: k for k, lab in enumerate(sys.state_labels)}
         blocks = {s.name: s for s in sys.syslist}
+        specs = {"V_filter": reference_filter("V", self.filters),
+                 "h_filter": reference_filter("h", self.filters),
+                 **{f"{s}_actuator": self.actuator_specs[s].block(s) for s in _SIGNALS}}
         for block, values in self.block_initial_states().items():
             sub = blocks.get(block)
-            if sub is None:
-                raise ValueError(f"the closed loop has no block named {block!r}; "
-                                 f"its blocks are {sorted(blocks)}")
-            if sub.nstates != len(values):
-                raise ValueError(f"block {block!r} has {sub.nstates} states, the spec's "
-                                 f"{self.actuators!r} case expects {len(values)}: set them "
-                                 "by name instead")
+            expected = (list(specs[block].state_labels) if block in specs
+                        else list(sub.state_labels) if sub is not None else None)
+            if sub is None or list(sub.state_labels) != expected:
+                if skip_unknown:
+                    continue
+                found = "missing" if sub is None else f"has states {sub.state_labels}"
+                raise ValueError(f"block {block!r} is {found}; this spec expects states "
+                                 f"{expected} (pass skip_unknown=True to set them yourself)")
             for lab, v in zip(sub.state_labels, values):
                 x0[index[f"{block}_{lab}"]] = v
         return x0

@@ -86,18 +86,22 @@ def _actuator_output(x, off, cmd, A):
 def _fused_rhs(t, x, dx, inp, filt, C, p, A1, A2, off1, off2, ip):
     """Write the closed-loop state derivative at (t, x) into ``dx``.
 
-    ``inp`` = (V_c, h_c, d_V, d_gamma, d_Q); ``filt`` = (a10, a11, b1) of the
-    filter companion matrix; ``off1``, ``off2`` = first state of the Φ and
-    δe actuators; ``ip`` = first plant state.
+    ``inp`` = (V_c, h_c, d_V, d_gamma, d_Q); ``filt`` = (A, B·V_c, B·h_c) of
+    the reference filters; ``off1``, ``off2`` = first state of the Φ and δe
+    actuators; ``ip`` = first plant state.
     """
     c_out, c_der = controller_law(t, x[ip], x[ip + 1], x[ip + 2], x[ip + 3], x[ip + 4],
                                   x[0], x[2], x[3], x[4:14], C)
     Phi = _actuator_output(x, off1, c_out[0], A1)
     de = _actuator_output(x, off2, c_out[1], A2)
-    dx[0] = x[1]
-    dx[1] = filt[0] * x[0] + filt[1] * x[1] + filt[2] * inp[0]
-    dx[2] = x[3]
-    dx[3] = filt[0] * x[2] + filt[1] * x[3] + filt[2] * inp[1]
+    # A @ x + B u exactly as python-control's StateSpace evaluates it, so the
+    # two backends agree to the last bit (matmul rounds differently from a
+    # hand-written sum) and their solvers take the same steps
+    dV = filt[0] @ x[0:2]
+    dh = filt[0] @ x[2:4]
+    for k in range(2):
+        dx[k] = dV[k] + filt[1][k]
+        dx[2 + k] = dh[k] + filt[2][k]
     for k in range(10):
         dx[4 + k] = c_der[k]
     for off, cmd, A in ((off1, c_out[0], A1), (off2, c_out[1], A2)):
@@ -149,8 +153,10 @@ def _compiled():
 
         jit = numba.njit(cache=True, fastmath=False)
         # compile the building blocks first so the callers bind the compiled ones
+        exp_c = jit(_scalar_exp)
         deps = {
-            "air_density": jit(model.air_density),
+            "air_density": jit(_rebind(model.air_density, dict(model.air_density.__globals__,
+                                                                _exp=exp_c))),
         }
         g = dict(model.forces.__globals__, **deps)
         forces_c = jit(_rebind(model.forces, g))
@@ -173,6 +179,10 @@ def _compiled():
         jac_c = jit(_rebind(_fd_jacobian, dict(_fd_jacobian.__globals__, _fused_rhs=rhs_c)))
         _COMPILED.update(rhs=rhs_c, jac=jac_c)
     return _COMPILED["rhs"], _COMPILED["jac"]
+
+
+def _scalar_exp(x):
+    return math.exp(x)
 
 
 def _entry_points(args, n: int):
@@ -242,7 +252,7 @@ def fuse(spec: ClosedLoopSpec, inputs: tuple[float, float, float, float, float],
             raise ValueError(f"HFVCTL_ENGINE must be 'numpy' or 'numba', got {engine!r}")
     inp = tuple(float(v) for v in inputs)
     A, B, _, _ = spec.filters.matrices()
-    filt = (float(A[1, 0]), float(A[1, 1]), float(B[1, 0]))
+    filt = (np.ascontiguousarray(A), B @ np.array([inp[0]]), B @ np.array([inp[1]]))
     C = spec.constants
     p = plant_constants(spec.params)
     acts = spec.actuator_specs

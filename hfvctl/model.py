@@ -12,6 +12,7 @@ under numba.
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import numpy as np
@@ -84,9 +85,15 @@ def plant_constants(params: HFVParams) -> PlantConstants:
     return PlantConstants(**{n: getattr(params, n) for n in PlantConstants._fields})
 
 
+def _exp(x):
+    # Scalars use the C library's exp, as numba-compiled code does, so both
+    # engines agree to the last bit; numpy's vectorised exp may differ by 1 ulp.
+    return math.exp(x) if isinstance(x, float) else np.exp(x)
+
+
 def air_density(h, p):
     """Exponential atmosphere ρ(h) = ρ0 exp(−(h − h0)/hs) [slug/ft³]."""
-    return p.rho0 * np.exp(-(h - p.h0) / p.hs)
+    return p.rho0 * _exp(-(h - p.h0) / p.hs)
 
 
 def forces(V, h, alpha, Phi, delta_e, p):
