@@ -83,13 +83,22 @@ def _actuator_output(x, off, cmd, A):
     return np.minimum(np.maximum(v, A.lower), A.upper)
 
 
-def _fused_rhs(t, x, dx, inp, filt, C, p, A1, A2, off1, off2, ip):
+def _fused_rhs(t, x, dx, T, U, A, B, C, p, A1, A2, off1, off2, ip):
     """Write the closed-loop state derivative at (t, x) into ``dx``.
 
-    ``inp`` = (V_c, h_c, d_V, d_gamma, d_Q); ``filt`` = (A, B·V_c, B·h_c) of
-    the reference filters; ``off1``, ``off2`` = first state of the Φ and δe
-    actuators; ``ip`` = first plant state.
+    The external inputs (V_c, h_c, d_V, d_gamma, d_Q) are the rows of ``U``
+    on the time grid ``T``, interpolated linearly exactly as
+    :func:`control.input_output_response` does; ``A``, ``B`` are the
+    reference filter matrices; ``off1``, ``off2`` = first state of the Φ and
+    δe actuators; ``ip`` = first plant state.
     """
+    k = min(max(np.searchsorted(T, t), 1), T.shape[0] - 1)
+    w = (t - T[k - 1]) / (T[k] - T[k - 1])
+    V_c = U[0, k - 1] * (1.0 - w) + U[0, k] * w
+    h_c = U[1, k - 1] * (1.0 - w) + U[1, k] * w
+    d_V = U[2, k - 1] * (1.0 - w) + U[2, k] * w
+    d_gamma = U[3, k - 1] * (1.0 - w) + U[3, k] * w
+    d_Q = U[4, k - 1] * (1.0 - w) + U[4, k] * w
     c_out, c_der = controller_law(t, x[ip], x[ip + 1], x[ip + 2], x[ip + 3], x[ip + 4],
                                   x[0], x[2], x[3], x[4:14], C)
     Phi = _actuator_output(x, off1, c_out[0], A1)
@@ -97,11 +106,11 @@ def _fused_rhs(t, x, dx, inp, filt, C, p, A1, A2, off1, off2, ip):
     # A @ x + B u exactly as python-control's StateSpace evaluates it, so the
     # two backends agree to the last bit (matmul rounds differently from a
     # hand-written sum) and their solvers take the same steps
-    dV = filt[0] @ x[0:2]
-    dh = filt[0] @ x[2:4]
-    for k in range(2):
-        dx[k] = dV[k] + filt[1][k]
-        dx[2 + k] = dh[k] + filt[2][k]
+    dV = A @ x[0:2]
+    dh = A @ x[2:4]
+    for j in range(2):
+        dx[j] = dV[j] + B[j] * V_c
+        dx[2 + j] = dh[j] + B[j] * h_c
     for k in range(10):
         dx[4 + k] = c_der[k]
     for off, cmd, A in ((off1, c_out[0], A1), (off2, c_out[1], A2)):
@@ -113,7 +122,7 @@ def _fused_rhs(t, x, dx, inp, filt, C, p, A1, A2, off1, off2, ip):
         elif A.servo == 1.0:
             dx[off] = np.minimum(np.maximum((cmd - x[off]) / A.tau, -A.rate), A.rate)
     d = plant_derivatives(x[ip], x[ip + 1], x[ip + 2], x[ip + 3], x[ip + 4], x[ip + 5],
-                          x[ip + 6], x[ip + 7], x[ip + 8], Phi, de, inp[2], inp[3], inp[4], p)
+                          x[ip + 6], x[ip + 7], x[ip + 8], Phi, de, d_V, d_gamma, d_Q, p)
     for k in range(9):
         dx[ip + k] = d[k]
 
@@ -231,18 +240,23 @@ class FusedLoop:
     vectorized: bool
 
 
-def fuse(spec: ClosedLoopSpec, inputs: tuple[float, float, float, float, float],
-         engine: str = "auto") -> FusedLoop:
-    """Fuse the closed loop of ``spec`` for constant external inputs.
+def fuse(spec: ClosedLoopSpec, inputs, engine: str = "auto", t_final: float = 1.0
+         ) -> FusedLoop:
+    """Fuse the closed loop of ``spec``.
 
     Parameters
     ----------
     spec : ClosedLoopSpec
-    inputs : tuple
-        ``(V_c, h_c, d_V, d_gamma, d_Q)``, held constant.
+    inputs : tuple or (T, U)
+        Constant ``(V_c, h_c, d_V, d_gamma, d_Q)``, or a time grid ``T``
+        (shape ``(N,)``) with values ``U`` (shape ``(5, N)``), interpolated
+        linearly as :func:`control.input_output_response` does.
     engine : str
         ``numpy``, ``numba`` or ``auto`` (numba if installed, unless the
         environment variable ``HFVCTL_ENGINE`` says otherwise).
+    t_final : float
+        End of the grid used for constant inputs [s] (only matters for the
+        last bit of the interpolated constant).
     """
     if engine not in ENGINES:
         raise ValueError(f"unknown engine {engine!r}; expected one of {ENGINES}")
@@ -250,9 +264,17 @@ def fuse(spec: ClosedLoopSpec, inputs: tuple[float, float, float, float, float],
         engine = os.environ.get("HFVCTL_ENGINE", "numba" if numba_available() else "numpy")
         if engine not in ENGINES[1:]:
             raise ValueError(f"HFVCTL_ENGINE must be 'numpy' or 'numba', got {engine!r}")
-    inp = tuple(float(v) for v in inputs)
+    if len(inputs) == 2:
+        T = np.ascontiguousarray(inputs[0], dtype=float)
+        U = np.ascontiguousarray(inputs[1], dtype=float)
+    else:
+        T = np.array([0.0, float(t_final)])
+        U = np.tile(np.asarray(inputs, dtype=float)[:, None], (1, 2))
+    if U.shape != (5, T.size) or T.size < 2 or np.any(np.diff(T) <= 0):
+        raise ValueError(f"inputs must be 5 values or a grid T (N >= 2, increasing) with U "
+                         f"of shape (5, N); got T {T.shape}, U {U.shape}")
     A, B, _, _ = spec.filters.matrices()
-    filt = (np.ascontiguousarray(A), B @ np.array([inp[0]]), B @ np.array([inp[1]]))
+    A, B = np.ascontiguousarray(A), np.ascontiguousarray(B[:, 0])
     C = spec.constants
     p = plant_constants(spec.params)
     acts = spec.actuator_specs
@@ -261,7 +283,7 @@ def fuse(spec: ClosedLoopSpec, inputs: tuple[float, float, float, float, float],
     n2 = 2 if acts["delta_e"].kind == "hysteresis" else int(acts["delta_e"].has_servo)
     off1, off2, ip = 14, 14 + n1, 14 + n1 + n2
     n = ip + 9
-    args = (inp, filt, C, p, A1, A2, off1, off2, ip)
+    args = (T, U, A, B, C, p, A1, A2, off1, off2, ip)
 
     if engine == "numba":
         rhs_ep, jac_ep = _entry_points(args, n)

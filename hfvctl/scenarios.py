@@ -394,16 +394,19 @@ def run(scenario: Scenario, backend: str = "fast",
 
         sys._rhs = counted_rhs  # this instance only: counts the solver's calls
 
-        def fun(t, x):
-            return sys._rhs(t, x, u_const)
+        T_in = np.array([0.0, scenario.t_final])
+        U = np.tile(u_const[:, None], (1, 2))  # same grid as the fast backend's
+
+        def fun(t, x):  # the input as input_output_response interpolates it
+            w = (t - T_in[0]) / (T_in[1] - T_in[0])
+            return sys._rhs(t, x, U[:, 0] * (1.0 - w) + U[:, 1] * w)
 
         if s.method in ("BDF", "Radau", "LSODA"):
             kwargs["jac"] = _counted(_fd_jacobian(fun, vectorized=False), jac_calls)
-        U = np.tile(u_const[:, None], (1, 2))
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", RuntimeWarning)
             resp = ct.input_output_response(
-                sys, [0.0, scenario.t_final], U, x0, t_eval=t_eval, solve_ivp_method=s.method,
+                sys, T_in, U, x0, t_eval=t_eval, solve_ivp_method=s.method,
                 solve_ivp_kwargs=kwargs, ignore_errors=True, return_x=True)
         t, y, x = np.asarray(resp.time), np.asarray(resp.outputs), np.asarray(resp.states)
         success, message = resp.success, resp.message
@@ -413,7 +416,7 @@ def run(scenario: Scenario, backend: str = "fast",
     else:
         from hfvctl.fast import fuse
 
-        loop = fuse(spec, scenario.inputs, engine)
+        loop = fuse(spec, scenario.inputs, engine, t_final=scenario.t_final)
         calls = [0]
 
         def fun(t, x):

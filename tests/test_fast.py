@@ -61,7 +61,7 @@ def test_fused_rhs_equals_interconnect(case, controller, engine):
     x0 = spec.initial_state(sys)
     # non-zero disturbances so their paths are exercised too
     u = np.array([8000.0, 86000.0, 1e-2, -1e-4, 3e-3])
-    loop = fuse(spec, tuple(u), engine)
+    loop = fuse(spec, tuple(u), engine, t_final=300.0)
     assert loop.nstates == sys.nstates
     X = _random_states(sys, x0, rng, N_POINTS)
     T = rng.uniform(0.0, 300.0, N_POINTS)
