@@ -61,6 +61,8 @@ __all__ = [
     "ControllerConstants",
     "controller_law",
     "controller_block",
+    "controller_initial_state",
+    "resolve_controller",
 ]
 
 #: Stage names, in the order of the states.

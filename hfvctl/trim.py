@@ -135,7 +135,7 @@ def trim_cruise(V: float = 7700.0, h: float = 85000.0, params: HFVParams | None 
     V, h, gamma = _check_condition(V, h, gamma)
     params = HFVParams() if params is None else params
     plant = hfv_plant(params)
-    scale = _derivative_scale(params, V, h)
+    scale = _derivative_scale(params, V)
 
     best = None
     # The residual is a polynomial in α; two guesses catch the root reliably.
@@ -168,7 +168,7 @@ def trim_cruise(V: float = 7700.0, h: float = 85000.0, params: HFVParams | None 
         f"Phi = {inputs[0]:.3g}, delta_e = {math.degrees(inputs[1]):.3g} deg)")
 
 
-def _derivative_scale(params: HFVParams, V: float, h: float) -> np.ndarray:
+def _derivative_scale(params: HFVParams, V: float) -> np.ndarray:
     """Typical size of each constrained derivative, to make residuals relative."""
     return np.array([params.g, params.g / V, 1.0, params.omega1**2, params.omega2**2])
 
