@@ -381,7 +381,9 @@ def run(scenario: Scenario, backend: str = "fast",
     events = _Events(labels, scenario.envelope, progress, scenario.t_final)
     kwargs = dict(rtol=s.rtol, atol=_atol(labels, s), max_step=s.max_step,
                   events=events.functions())
-    u_const = np.array(scenario.inputs, dtype=float)
+    # constant inputs on python-control's grid; both backends interpolate it alike
+    T_in = np.array([0.0, scenario.t_final])
+    U = np.tile(np.array(scenario.inputs, dtype=float)[:, None], (1, 2))
     jac_calls = [0]
 
     if backend == "interconnect":
@@ -393,9 +395,6 @@ def run(scenario: Scenario, backend: str = "fast",
             return rhs(t, x, u)
 
         sys._rhs = counted_rhs  # this instance only: counts the solver's calls
-
-        T_in = np.array([0.0, scenario.t_final])
-        U = np.tile(u_const[:, None], (1, 2))  # same grid as the fast backend's
 
         def fun(t, x):  # the input as input_output_response interpolates it
             w = (t - T_in[0]) / (T_in[1] - T_in[0])
@@ -416,7 +415,7 @@ def run(scenario: Scenario, backend: str = "fast",
     else:
         from hfvctl.fast import fuse
 
-        loop = fuse(spec, scenario.inputs, engine, t_final=scenario.t_final)
+        loop = fuse(spec, (T_in, U), engine)
         calls = [0]
 
         def fun(t, x):
