@@ -269,25 +269,26 @@ class _Events:
              lambda x: f"h = {x[ih]:.6g} ft above {envelope.h_max:g} ft"),
         ]
         self.labels = labels
-        self.last = None  # (t, k, x) of the latest evaluation that was outside
+        self.last = None  # (t, x) of the latest evaluation that was outside
         self.progress = progress
         self.t_final = t_final
         self._next_report = time.perf_counter() + 1.0
 
+    def margins(self, x) -> list[float]:
+        """Distance of ``x`` to each envelope bound (negative outside)."""
+        return [float(g(x)) for _, g, _ in self.checks]
+
     def functions(self):
-        funcs = []
-        for k, (_, g, _) in enumerate(self.checks):
-            def event(t, x, g=g, k=k):
-                if not np.all(np.isfinite(x)):
-                    value = -1.0
-                else:
-                    value = float(g(x))
-                if value <= 0.0:
-                    self.last = (t, k, np.array(x))
-                return value
-            event.terminal = True
-            event.direction = -1
-            funcs.append(event)
+        # one event, the smallest margin: the solver evaluates events every
+        # step, and describe() finds the bound that was crossed afterwards
+        def envelope(t, x):
+            value = min(self.margins(x)) if np.all(np.isfinite(x)) else -1.0
+            if value <= 0.0:
+                self.last = (t, np.array(x))
+            return value
+        envelope.terminal = True
+        envelope.direction = -1
+        funcs = [envelope]
         if self.progress is not None:
             def report(t, x):
                 now = time.perf_counter()
@@ -299,16 +300,12 @@ class _Events:
         return funcs
 
     def describe(self) -> tuple[float, str, str]:
-        t, k, x = self.last
-        name, _, text = self.checks[k]
+        t, x = self.last
         if not np.all(np.isfinite(x)):
             bad = [lab for lab, v in zip(self.labels, x) if not np.isfinite(v)]
             return t, bad[0], f"{bad[0]} not finite"
+        name, _, text = self.checks[int(np.argmin(self.margins(x)))]
         return t, name, text(x)
-
-
-def _atol(labels, solver: SolverSettings) -> np.ndarray:
-    return solver.atol_for(labels)
 
 
 def _fd_jacobian(fun: Callable, vectorized: bool) -> Callable:
@@ -379,7 +376,7 @@ def run(scenario: Scenario, backend: str = "fast",
     t_eval[-1] = min(t_eval[-1], scenario.t_final)
     s = scenario.solver
     events = _Events(labels, scenario.envelope, progress, scenario.t_final)
-    kwargs = dict(rtol=s.rtol, atol=_atol(labels, s), max_step=s.max_step,
+    kwargs = dict(rtol=s.rtol, atol=s.atol_for(labels), max_step=s.max_step,
                   events=events.functions())
     # constant inputs on python-control's grid; both backends interpolate it alike
     T_in = np.array([0.0, scenario.t_final])
