@@ -230,6 +230,19 @@ def catc_gains(base):
     return G
 
 
+def params(**changes):
+    """default_params() with some entries changed."""
+    P = default_params()
+    P.update(changes)
+    return P
+
+
+#: Coupled parameter changes used by the tests: psi^2/Iyy = 0.32 and 0.18, so
+#: the 2x2 flexible solve is far from diagonal, and every N coefficient non-zero.
+COUPLED = dict(psi1=400.0, psi2=-300.0, N1_a2=2.0e4, N1_a=1.6e4, N1_0=35.0,
+               N2_a2=-3.0e4, N2_a=7.0e4, N2_de=1.2e4, N2_0=-20.0)
+
+
 if __name__ == "__main__":
     P = default_params()
     x = {'V': 7700.0, 'h': 85000.0, 'gamma': 0.0, 'theta': TRIM_ALPHA,

@@ -10,16 +10,8 @@ from conftest import SPEC_STATES
 from hfvctl.params import HFVParams
 from hfvctl.plant import PLANT_OUTPUTS, hfv_plant
 
-# Non-zero inertial coupling (psi^2/Iyy = 0.32 and 0.18, so the 2x2 flexible
-# solve is far from diagonal) and every N coefficient non-zero.
-COUPLED = dict(psi1=400.0, psi2=-300.0, N1_a2=2.0e4, N1_a=1.6e4, N1_0=35.0,
-               N2_a2=-3.0e4, N2_a=7.0e4, N2_de=1.2e4, N2_0=-20.0)
-
-
-def _oracle_params(**changes):
-    P = oracle.default_params()
-    P.update(changes)
-    return P
+COUPLED = oracle.COUPLED
+_oracle_params = oracle.params
 
 
 def _random_points(rng, n=20):

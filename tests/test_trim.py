@@ -15,15 +15,8 @@ from hfvctl.trim import calibrate_flexible_forcing, linearize_cruise, modal_summ
 ZETA1, ZETA2, OMEGA1, OMEGA2 = 0.02, 0.02, 21.6, 50.5  # SPEC 2 table
 HS = 21358.8  # SPEC 2 table, ft
 
-# Coupled parameter set (psi != 0, every N coefficient non-zero).
-COUPLED = dict(psi1=400.0, psi2=-300.0, N1_a2=2.0e4, N1_a=1.6e4, N1_0=35.0,
-               N2_a2=-3.0e4, N2_a=7.0e4, N2_de=1.2e4, N2_0=-20.0)
-
-
-def _P(**changes):
-    P = oracle.default_params()
-    P.update(changes)
-    return P
+COUPLED = oracle.COUPLED
+_P = oracle.params
 
 
 def _scaled_trim_residual(rates, P, V):
