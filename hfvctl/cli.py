@@ -326,7 +326,7 @@ def cmd_reproduce(args) -> int:
 def _parser() -> argparse.ArgumentParser:
     from hfvctl.actuators import ACTUATOR_CASES
     from hfvctl.controllers import CONTROLLERS, PRESETS
-    from hfvctl.scenarios import _METHODS, BACKENDS
+    from hfvctl.scenarios import BACKENDS, METHODS
 
     p = _Parser(prog="hfvctl", description="Hypersonic flight vehicle control (Dong et al. "
                 "2021): trim, linearisation, AATC vs CATC simulations.")
@@ -366,7 +366,7 @@ def _parser() -> argparse.ArgumentParser:
         sp.add_argument("--preset", choices=list(PRESETS), default="tuned")
         sp.add_argument("--t-final", type=_positive_float, default=t_final, help="horizon [s]")
         sp.add_argument("--backend", choices=list(BACKENDS), default="fast")
-        sp.add_argument("--method", choices=list(_METHODS), default="LSODA",
+        sp.add_argument("--method", choices=list(METHODS), default="LSODA",
                         help="solve_ivp method")
         sp.add_argument("--rtol", type=_positive_float, default=1e-8)
         sp.add_argument("--sample-rate", type=_positive_float, default=20.0,

@@ -41,10 +41,10 @@ from hfvctl.controllers import CONTROLLERS, PRESETS, ControllerParams
 from hfvctl.params import HFVParams
 
 __all__ = ["SolverSettings", "Envelope", "Scenario", "SimulationResult", "run", "BACKENDS",
-           "SimulationDiverged"]
+           "METHODS", "SimulationDiverged"]
 
 BACKENDS = ("interconnect", "fast")
-_METHODS = ("BDF", "LSODA", "Radau", "RK45", "DOP853", "RK23")
+METHODS = ("BDF", "LSODA", "Radau", "RK45", "DOP853", "RK23")
 # states measured in ft or ft/s get the looser absolute tolerance (SPEC 5.3)
 _LARGE_STATES = ("hfv_V", "hfv_h", "V_filter_V_ref", "V_filter_V_ref_dot", "h_filter_h_ref",
                  "h_filter_h_ref_dot")
@@ -84,8 +84,8 @@ class SolverSettings:
                          for lab in state_labels])
 
     def __post_init__(self) -> None:
-        if self.method not in _METHODS:
-            raise ValueError(f"unknown solver method {self.method!r}; expected one of {_METHODS}")
+        if self.method not in METHODS:
+            raise ValueError(f"unknown solver method {self.method!r}; expected one of {METHODS}")
         for n in ("rtol", "atol", "atol_large", "max_step"):
             v = getattr(self, n)
             if n == "max_step" and v == math.inf:
