@@ -23,6 +23,7 @@ __all__ = ["main"]
 
 EXIT_BAD_INPUT = 2
 EXIT_DIVERGED = 3
+EXIT_INTERRUPTED = 130
 
 
 class _Parser(argparse.ArgumentParser):
@@ -229,17 +230,61 @@ def _solver(args):
     return SolverSettings(method=args.method, rtol=args.rtol)
 
 
+def _design_params(args):
+    from hfvctl.params import HFVParams, load_params
+
+    if args.design_params is None:
+        return None
+    return HFVParams() if args.design_params == "nominal" else load_params(args.design_params)
+
+
+def _actuator_overrides(args):
+    if not args.actuator_params:
+        return None
+    from hfvctl.campaign import _tomllib
+
+    path = Path(args.actuator_params)
+    try:
+        data = _tomllib().loads(path.read_text())
+    except FileNotFoundError:
+        raise FileNotFoundError(f"actuator parameter file not found: {path}") from None
+    except ValueError as exc:
+        raise ValueError(f"{path}: not valid TOML: {exc}") from None
+    for signal, fields in data.items():
+        if not isinstance(fields, dict) or not all(isinstance(v, (int, float))
+                                                    for v in fields.values()):
+            raise ValueError(f"{path}: [{signal}] must hold numbers, e.g. [delta_e] u_a = 0.1")
+    return data
+
+
+def _disturbances(args):
+    if not getattr(args, "disturbance", None):
+        return None
+    from hfvctl.disturbances import load_disturbances
+
+    return load_disturbances(args.disturbance)
+
+
 def cmd_simulate(args) -> int:
     from hfvctl.scenarios import Scenario, run
 
     scenario = Scenario(case=args.case, controller=args.controller, preset=args.preset,
                         t_final=args.t_final, solver=_solver(args),
-                        sample_rate=args.sample_rate, params=_params(args))
+                        sample_rate=args.sample_rate, params=_params(args),
+                        design_params=_design_params(args),
+                        actuator_overrides=_actuator_overrides(args),
+                        disturbances=_disturbances(args), seed=args.seed)
     result = run(scenario, backend=args.backend,
                  progress=_progress_printer(scenario.label()))
+    if result.status == "no_trim":
+        print(f"hfvctl: error: {result.message}", file=sys.stderr)
+        return EXIT_BAD_INPUT
     written = _write_run(result, Path(args.out), figures=not args.no_figures)
     for p in written:
         print(f"wrote {p}")
+    if result.status == "interrupted":
+        print(result.message, file=sys.stderr)
+        return EXIT_INTERRUPTED
     if not result.ok:
         print(result.message, file=sys.stderr)
         return EXIT_DIVERGED
@@ -321,12 +366,109 @@ def cmd_reproduce(args) -> int:
     return _comparison(args, out)
 
 
+class _CampaignProgress:
+    """A tqdm bar with ETA on a terminal; a line every few seconds otherwise."""
+
+    def __init__(self, label: str, every: float = 5.0):
+        self.label, self.every, self.bar, self.next = label, every, None, 0.0
+
+    def __call__(self, done: int, total: int, record: dict) -> None:
+        import time
+
+        if sys.stdout.isatty():
+            if self.bar is None:
+                from tqdm import tqdm
+
+                self.bar = tqdm(total=total, initial=done - 1, desc=self.label, unit="run")
+            self.bar.update(1)
+            return
+        now = time.monotonic()
+        if now >= self.next or done == total:
+            self.next = now + self.every
+            print(f"  {self.label}: {done}/{total} runs ({record['key']}: "
+                  f"{record['row']['status']})", flush=True)
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+
+
+def _campaign_spec(args, dispersion):
+    from hfvctl.campaign import CampaignSpec
+
+    return CampaignSpec(n=args.n, seed=args.seed, cases=args.cases,
+                        controllers=args.controllers, preset=args.preset,
+                        dispersion=dispersion, disturbances=_disturbances(args),
+                        t_final=args.t_final, solver=_solver(args),
+                        design_model=args.design_model)
+
+
+def cmd_campaign(args) -> int:
+    from hfvctl.campaign import run_campaign, summary_table
+    from hfvctl.uncertainty import parse_dispersion, spec_at_level
+
+    if args.n < 1:
+        raise ValueError(f"--n must be >= 1, got {args.n}")
+    if args.params:
+        raise ValueError("campaign disperses the truth around HFVParams(); --params is not "
+                         "supported here (give per-field dispersions in a --dispersion file)")
+    if args.backend != "fast":
+        raise ValueError("campaign runs on the fast backend; --backend interconnect is not "
+                         "supported here")
+    if args.workers < 1:
+        raise ValueError(f"--workers must be >= 1, got {args.workers}")
+    if args.sweep:
+        try:
+            levels = [_finite_float(v.strip().rstrip("%")) for v in args.sweep.split(",")]
+        except argparse.ArgumentTypeError as exc:
+            raise ValueError(f"--sweep {args.sweep!r}: {exc}") from None
+        if any(v < 0 for v in levels):
+            raise ValueError(f"--sweep levels must be >= 0 (percent), got {args.sweep!r}")
+        specs = {f"L{v:g}": _campaign_spec(args, spec_at_level(v / 100.0)) for v in levels}
+    else:
+        specs = {"": _campaign_spec(args, parse_dispersion(args.dispersion))}
+    out = Path(args.out)
+    summaries = {}
+    for name, spec in specs.items():
+        progress = _CampaignProgress(name or "campaign")
+        try:
+            summaries[name] = run_campaign(spec, out / name, args.workers, args.scheduler,
+                                           progress)
+        except KeyboardInterrupt:
+            progress.close()
+            print(f"interrupted: records so far are kept in {out / name}; run the same "
+                  "command again to resume", file=sys.stderr)
+            return EXIT_INTERRUPTED
+        progress.close()
+        if not args.no_figures:
+            from hfvctl.campaign import CampaignStore, read_rows
+            from hfvctl.figures import figure_campaign, save_figure
+
+            rows = read_rows(out / name / "runs.csv")
+            save_figure(figure_campaign(rows, CampaignStore(out / name).load()),
+                        out / name / "campaign.png")
+        table = summary_table(summaries[name])
+        from hfvctl._io import atomic_write_text
+
+        atomic_write_text(out / name / "summary.txt", table + "\n")
+        print(f"{name or 'campaign'} ({out / name}):\n{table}")
+    if args.sweep:
+        from hfvctl.figures import figure_sweep, save_figure
+
+        levels = {name: float(name[1:]) for name in specs}
+        _write_json(out / "sweep.json", {"levels": levels, "summaries": summaries})
+        if not args.no_figures:
+            save_figure(figure_sweep(levels, summaries), out / "sweep.png")
+        print(f"wrote {out / 'sweep.json'}")
+    return 0
+
+
 # ---------------------------------------------------------------- parser
 
 def _parser() -> argparse.ArgumentParser:
     from hfvctl.actuators import ACTUATOR_CASES
     from hfvctl.controllers import CONTROLLERS, PRESETS
-    from hfvctl.scenarios import BACKENDS, METHODS
+    from hfvctl.scenarios import BACKENDS, METHODS, SolverSettings
 
     p = _Parser(prog="hfvctl", description="Hypersonic flight vehicle control (Dong et al. "
                 "2021): trim, linearisation, AATC vs CATC simulations.")
@@ -366,9 +508,10 @@ def _parser() -> argparse.ArgumentParser:
         sp.add_argument("--preset", choices=list(PRESETS), default="tuned")
         sp.add_argument("--t-final", type=_positive_float, default=t_final, help="horizon [s]")
         sp.add_argument("--backend", choices=list(BACKENDS), default="fast")
-        sp.add_argument("--method", choices=list(METHODS), default="LSODA",
-                        help="solve_ivp method")
-        sp.add_argument("--rtol", type=_positive_float, default=1e-8)
+        sp.add_argument("--method", choices=list(METHODS), default=SolverSettings().method,
+                        help="integrator (CVODE-* via scikit-sundae, others solve_ivp)")
+        sp.add_argument("--rtol", type=_positive_float, default=SolverSettings().rtol,
+                        help="relative tolerance (range per method: see README)")
         sp.add_argument("--sample-rate", type=_positive_float, default=20.0,
                         help="output samples per second [Hz]")
         sp.add_argument("--params", help="parameter file (.toml or .json)")
@@ -379,7 +522,30 @@ def _parser() -> argparse.ArgumentParser:
     sp.add_argument("--case", choices=list(ACTUATOR_CASES), default="ideal")
     sp.add_argument("--controller", choices=list(CONTROLLERS), default="aatc")
     run_options(sp)
+    sp.add_argument("--design-params", metavar="FILE|nominal",
+                    help="the controller's design model (default: the vehicle's --params)")
+    sp.add_argument("--actuator-params", metavar="FILE",
+                    help="TOML {signal: {field: value}} for dead-zone / Bouc-Wen fields")
+    sp.add_argument("--disturbance", metavar="FILE", help="disturbance profiles (TOML)")
+    sp.add_argument("--seed", type=int, default=0,
+                    help="seed of noise profiles that carry none")
     sp.set_defaults(func=cmd_simulate)
+
+    sp = sub.add_parser("campaign", help="Monte Carlo robustness campaign")
+    run_options(sp)
+    sp.set_defaults(func=cmd_campaign)
+    sp.add_argument("--n", type=int, required=True, help="number of truth samples")
+    sp.add_argument("--seed", type=int, default=0, help="master seed")
+    sp.add_argument("--cases", default="hysteresis", help="comma-separated actuator cases")
+    sp.add_argument("--controllers", default="aatc,catc", help="comma-separated controllers")
+    sp.add_argument("--dispersion", default="10%", metavar="LEVEL|FILE",
+                    help="SPEC 9 groups at a level ('10%%') or a TOML file")
+    sp.add_argument("--sweep", metavar="LEVELS", help="levels in percent, e.g. 0,5,10,20")
+    sp.add_argument("--disturbance", metavar="FILE", help="disturbance profiles (TOML)")
+    sp.add_argument("--design-model", choices=["nominal", "truth"], default="nominal")
+    sp.add_argument("--workers", type=int, default=max(1, min(2, os.cpu_count() or 1)))
+    sp.add_argument("--scheduler", metavar="ADDRESS|FILE|local",
+                    help="run on Dask: 'local' starts a LocalCluster on 127.0.0.1")
 
     jobs = max(1, min(2, os.cpu_count() or 1))
     for name, func, helptext in (("compare", cmd_compare, "3 cases × AATC/CATC"),
@@ -391,8 +557,15 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
+def _warning_line(message, category, filename, lineno, file=None, line=None):
+    # a warning is one line on stderr, like an error, never a source excerpt
+    print(f"hfvctl: warning: {message}", file=sys.stderr if file is None else file)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``hfvctl`` console script; returns the exit status."""
+    import warnings
+
     parser = _parser()
     try:
         args = parser.parse_args(argv)
@@ -400,11 +573,13 @@ def main(argv: list[str] | None = None) -> int:
         return int(exc.code or 0)
     if getattr(args, "jobs", 1) < 1:
         parser.error(f"--jobs must be >= 1, got {args.jobs}")
-    try:
-        return int(args.func(args) or 0)
-    except (ValueError, FileNotFoundError, OSError) as exc:
-        print(f"hfvctl: error: {exc}", file=sys.stderr)
-        return EXIT_BAD_INPUT
+    with warnings.catch_warnings():
+        warnings.showwarning = _warning_line
+        try:
+            return int(args.func(args) or 0)
+        except (ValueError, FileNotFoundError, OSError) as exc:
+            print(f"hfvctl: error: {exc}", file=sys.stderr)
+            return EXIT_BAD_INPUT
 
 
 if __name__ == "__main__":

@@ -59,7 +59,7 @@ class ClosedLoopSpec:
     preset : str
         ``paper``, ``tuned`` or ``tuned_floor`` (ignored if ``design`` is given).
     params : HFVParams
-        Plant parameters.
+        The vehicle (truth): the parameters the plant integrates and trims at.
     design : ControllerParams, optional
         A custom design, used as is (``controller`` is then only a label).
     V0, h0 : float
@@ -70,6 +70,14 @@ class ClosedLoopSpec:
         Actuator saturation / rate limits per signal.
     servo_tau : float
         Time constant of the hysteresis actuators' servo [s] (SPEC 5.3).
+    design_params : HFVParams, optional
+        The controller's design model (SPEC 9): gain signs and the trim
+        feed-forward come from its trim at (V0, h0). ``None``: the vehicle's
+        own parameters (perfect model knowledge).
+    actuator_overrides : dict, optional
+        ``{signal: {field: value}}`` replacing dead-zone / Bouc–Wen fields of
+        the case's actuators (a dispersed sample, SPEC 9); unknown to the
+        controller by design.
     """
 
     controller: str = "aatc"
@@ -82,6 +90,8 @@ class ClosedLoopSpec:
     filters: FilterParams = field(default_factory=FilterParams)
     limits: dict[str, ActuatorLimits] | None = field(default=None, compare=False)
     servo_tau: float = 0.03
+    design_params: HFVParams | None = None
+    actuator_overrides: dict[str, dict[str, float]] | None = field(default=None, compare=False)
 
     def __post_init__(self) -> None:
         if self.controller not in CONTROLLERS:
@@ -101,10 +111,24 @@ class ClosedLoopSpec:
 
     @functools.cached_property
     def trim(self):
-        """Initial trim (:class:`hfvctl.trim.TrimResult`)."""
+        """The vehicle's initial trim (:class:`hfvctl.trim.TrimResult`) under ``params``."""
         from hfvctl.trim import trim_cruise
 
         return trim_cruise(self.V0, self.h0, self.params)
+
+    @property
+    def controller_model(self) -> HFVParams:
+        """The parameters the controller is designed on (``design_params`` or the vehicle's)."""
+        return self.params if self.design_params is None else self.design_params
+
+    @functools.cached_property
+    def design_trim(self):
+        """Trim of the design model at (V0, h0): the controller's feed-forward and gain signs."""
+        from hfvctl.trim import trim_cruise
+
+        if self.design_params is None or self.design_params == self.params:
+            return self.trim
+        return trim_cruise(self.V0, self.h0, self.design_params)
 
     @property
     def controller_params(self) -> ControllerParams:
@@ -115,19 +139,25 @@ class ClosedLoopSpec:
     @functools.cached_property
     def constants(self) -> ControllerConstants:
         """Controller constants (gain signs and feed-forward from the trim)."""
-        return resolve_controller(self.controller_params, self.params, self.trim)
+        return resolve_controller(self.controller_params, self.controller_model,
+                                  self.design_trim)
 
     @functools.cached_property
     def actuator_specs(self) -> dict[str, ActuatorSpec]:
-        """Actuator description per signal."""
-        return case_actuators(self.actuators, self.limits, self.servo_tau)
+        """Actuator description per signal (with ``actuator_overrides`` applied)."""
+        specs = case_actuators(self.actuators, self.limits, self.servo_tau)
+        if self.actuator_overrides:
+            from hfvctl.uncertainty import apply_actuator_overrides
+
+            specs = apply_actuator_overrides(specs, self.actuator_overrides)
+        return specs
 
     def build(self, name: str = "closed_loop") -> ct.InterconnectedSystem:
         """Join the blocks with :func:`control.interconnect` by signal name."""
         blocks = [
             reference_filter("V", self.filters),
             reference_filter("h", self.filters),
-            controller_block(self.controller_params, self.params, self.trim),
+            controller_block(self.controller_params, self.controller_model, self.design_trim),
             *(self.actuator_specs[s].block(s) for s in _SIGNALS),
             hfv_plant(self.params, disturbance_inputs=True),
         ]

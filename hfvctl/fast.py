@@ -34,6 +34,7 @@ import numpy as np
 from hfvctl.actuators import ActuatorSpec, bouc_wen_output, bouc_wen_rates, deadzone
 from hfvctl.closedloop import CLOSED_LOOP_OUTPUTS, ClosedLoopSpec
 from hfvctl.controllers import controller_law
+from hfvctl.envelope import Envelope, smallest_margin
 from hfvctl.model import forces, plant_constants, plant_derivatives
 
 __all__ = ["FusedLoop", "fuse", "ActuatorConstants", "numba_available", "ENGINES"]
@@ -186,7 +187,7 @@ def _compiled():
             _fused_rhs.__globals__, controller_law=law_c, _actuator_output=act_c,
             bouc_wen_rates=bwr_c, plant_derivatives=plant_c)))
         jac_c = jit(_rebind(_fd_jacobian, dict(_fd_jacobian.__globals__, _fused_rhs=rhs_c)))
-        _COMPILED.update(rhs=rhs_c, jac=jac_c)
+        _COMPILED.update(rhs=rhs_c, jac=jac_c, margin=jit(smallest_margin))
     return _COMPILED["rhs"], _COMPILED["jac"]
 
 
@@ -194,8 +195,8 @@ def _scalar_exp(x):
     return math.exp(x)
 
 
-def _entry_points(args, n: int):
-    """Compiled entry points of the fused rhs and Jacobian for these argument types.
+def _entry_point(dispatcher, *args):
+    """Compiled entry point of ``dispatcher`` for the types of ``args``.
 
     Calling a numba dispatcher types every argument on every call (≈ 10 µs
     for the nested constant tuples here); the entry point of the matching
@@ -203,13 +204,16 @@ def _entry_points(args, n: int):
     """
     import numba
 
+    dispatcher(*args)  # compiles or loads this signature
+    return dispatcher.overloads[tuple(numba.typeof(a) for a in args)].entry_point
+
+
+def _entry_points(args, n: int):
+    """Compiled entry points of the fused rhs and Jacobian for these argument types."""
     rhs_c, jac_c = _compiled()
     x, dx = np.zeros(n), np.zeros(n)
-    rhs_c(0.0, x, dx, *args)  # compiles or loads this signature
-    jac_c(0.0, x, np.zeros((n, n)), np.zeros(n), np.zeros(n), np.zeros(n), args)
-    rhs_key = tuple(numba.typeof(a) for a in (0.0, x, dx, *args))
-    jac_key = tuple(numba.typeof(a) for a in (0.0, x, np.zeros((n, n)), dx, dx, dx, args))
-    return rhs_c.overloads[rhs_key].entry_point, jac_c.overloads[jac_key].entry_point
+    return (_entry_point(rhs_c, 0.0, x, dx, *args),
+            _entry_point(jac_c, 0.0, x, np.zeros((n, n)), dx, np.zeros(n), np.zeros(n), args))
 
 
 def _rebind(func, globals_):
@@ -230,6 +234,8 @@ class FusedLoop:
     rhs: Callable[[float, np.ndarray], np.ndarray]
     """``rhs(t, x)``: state derivative; ``x`` of shape ``(n,)`` or, on the
     numpy engine, ``(n, k)``."""
+    rhs_into: Callable[[float, np.ndarray, np.ndarray], None]
+    """``rhs_into(t, x, out)``: the derivative written into ``out`` (no allocation)."""
     jac: Callable[[float, np.ndarray], np.ndarray]
     """``jac(t, x)``: forward-difference Jacobian (n + 1 evaluations)."""
     outputs: Callable[[np.ndarray, np.ndarray], np.ndarray]
@@ -238,10 +244,13 @@ class FusedLoop:
     output_labels: tuple[str, ...]
     engine: str
     vectorized: bool
+    margin: Callable[[float, np.ndarray], float] | None = None
+    """``margin(t, x)``: smallest envelope margin (:mod:`hfvctl.envelope`), if an
+    envelope was given."""
 
 
-def fuse(spec: ClosedLoopSpec, inputs, engine: str = "auto", t_final: float = 1.0
-         ) -> FusedLoop:
+def fuse(spec: ClosedLoopSpec, inputs, engine: str = "auto", t_final: float = 1.0,
+         envelope: Envelope | None = None) -> FusedLoop:
     """Fuse the closed loop of ``spec``.
 
     Parameters
@@ -257,6 +266,8 @@ def fuse(spec: ClosedLoopSpec, inputs, engine: str = "auto", t_final: float = 1.
     t_final : float
         End of the grid used for constant inputs [s] (only matters for the
         last bit of the interpolated constant).
+    envelope : Envelope, optional
+        Compile its margin function for the solver's root finding.
     """
     if engine not in ENGINES:
         raise ValueError(f"unknown engine {engine!r}; expected one of {ENGINES}")
@@ -285,6 +296,9 @@ def fuse(spec: ClosedLoopSpec, inputs, engine: str = "auto", t_final: float = 1.
     n = ip + 9
     args = (T, U, A, B, C, p, A1, A2, off1, off2, ip)
 
+    if envelope is not None:  # the closed loop's state layout, as ClosedLoopSpec.build names it
+        idx = (ip, ip + 1, ip + 2, ip + 3)
+        bounds = envelope.bounds()
     if engine == "numba":
         rhs_ep, jac_ep = _entry_points(args, n)
 
@@ -292,6 +306,16 @@ def fuse(spec: ClosedLoopSpec, inputs, engine: str = "auto", t_final: float = 1.
             dx = np.empty(n)
             rhs_ep(float(t), np.ascontiguousarray(x, dtype=float), dx, *args)
             return dx
+
+        def rhs_into(t, x, out):  # CVODE's arrays are float64 and contiguous already
+            rhs_ep(t, x, out, *args)
+
+        margin = None
+        if envelope is not None:
+            margin_ep = _entry_point(_COMPILED["margin"], np.zeros(n), *idx, bounds)
+
+            def margin(t, x):
+                return margin_ep(x, *idx, bounds)
 
         def jac(t, x):
             J = np.empty((n, n))
@@ -304,9 +328,17 @@ def fuse(spec: ClosedLoopSpec, inputs, engine: str = "auto", t_final: float = 1.
             _fused_rhs(t, x, dx, *args)
             return dx
 
+        def rhs_into(t, x, out):
+            _fused_rhs(t, x, out, *args)
+
         def jac(t, x):
             h = _SQRT_EPS * np.maximum(np.abs(x), 1.0)
             return (rhs(t, x[:, None] + np.diag(h)) - rhs(t, x)[:, None]) / h
+
+        margin = None
+        if envelope is not None:
+            def margin(t, x):
+                return smallest_margin(x, *idx, bounds)
 
     def outputs(t, x):
         c_out, _ = controller_law(t, x[ip], x[ip + 1], x[ip + 2], x[ip + 3], x[ip + 4],
@@ -320,4 +352,5 @@ def fuse(spec: ClosedLoopSpec, inputs, engine: str = "auto", t_final: float = 1.
         rows = [*xp, alpha, *f, x[0], x[1], x[2], x[3], *c_out, Phi, de]
         return np.stack([np.broadcast_to(r, shape) for r in rows])
 
-    return FusedLoop(rhs, jac, outputs, n, CLOSED_LOOP_OUTPUTS, engine, engine == "numpy")
+    return FusedLoop(rhs, rhs_into, jac, outputs, n, CLOSED_LOOP_OUTPUTS, engine,
+                     engine == "numpy", margin)

@@ -23,6 +23,7 @@ from hfvctl.params import HFVParams
 from hfvctl.plant import hfv_plant
 
 __all__ = [
+    "NoTrimError",
     "TrimResult",
     "trim_cruise",
     "linearize_cruise",
@@ -37,6 +38,10 @@ __all__ = [
 
 #: A trim is accepted when the largest scaled derivative residual is below this.
 TRIM_TOLERANCE = 1e-9
+
+
+class NoTrimError(ValueError):
+    """The vehicle has no physical trim at the requested condition."""
 
 _FIXED_STATES = [0, 1, 2, 4, 6, 8]  # V, h, gamma given; Q, eta dots zero
 _ZERO_DERIVS = [0, 2, 4, 6, 8]  # V, gamma, Q, eta1_dot, eta2_dot rates vanish
@@ -129,43 +134,101 @@ def trim_cruise(V: float = 7700.0, h: float = 85000.0, params: HFVParams | None 
     Raises
     ------
     ValueError
-        If the condition is invalid, or no trim with |α| < 20°,
-        0 ≤ Φ ≤ 1.5, |δe| < 45° exists (message gives the residual).
+        If the condition is invalid (not a number, not finite, V ≤ 0,
+        |γ| ≥ 90°).
+    NoTrimError
+        (a ``ValueError``) If there is no trim with |α| < 20°, 0 ≤ Φ ≤ 1.5,
+        |δe| < 45°. The message says why: the dynamic pressure overflows,
+        the model is not finite, the solver found no solution (its scaled
+        residual is given), or the solution breaks the named bound.
     """
     V, h, gamma = _check_condition(V, h, gamma)
     params = HFVParams() if params is None else params
+    where = f"V = {V:g} ft/s, h = {h:g} ft, gamma = {math.degrees(gamma):g} deg"
+    density_ratio, qbar = _density_ratio_and_qbar(V, h, params)
+    if not math.isfinite(qbar):
+        raise NoTrimError(
+            f"no trim at {where}: the dynamic pressure rho(h) V^2 / 2 overflows "
+            f"(rho/rho0 = {density_ratio:.3g}); this is not a flight condition of the model")
     plant = hfv_plant(params)
     scale = _derivative_scale(params, V)
 
-    best = None
+    attempts = []
     # The residual is a polynomial in α; two guesses catch the root reliably.
     for alpha0, phi0, de0 in ((0.03, 0.3, 0.2), (0.0, 0.1, 0.0)):
         x0 = np.zeros(9)
         x0[0], x0[1], x0[2], x0[3] = V, h, gamma, gamma + alpha0
-        with warnings.catch_warnings():
+        # Far from any trim the solver's iterates can overflow; every such case
+        # is classified below, so numpy's floating-point warnings are silenced.
+        with warnings.catch_warnings(), np.errstate(all="ignore"):
             # find_operating_point counts unconstrained outputs as constraints
             warnings.simplefilter("ignore", UserWarning)
+            warnings.simplefilter("ignore", RuntimeWarning)
             op = ct.find_operating_point(
                 plant, x0, [phi0, de0], ix=_FIXED_STATES, idx=_ZERO_DERIVS,
                 return_result=True, root_kwargs={"tol": 1e-14})
-        states = np.asarray(op.states, dtype=float)
-        inputs = np.asarray(op.inputs, dtype=float)
-        dx = plant.dynamics(0.0, states, inputs)
-        residual = float(np.max(np.abs(dx[_ZERO_DERIVS])))
-        if not np.all(np.isfinite(dx)):
-            residual = math.inf
-        alpha = states[3] - states[2]
-        physical = (abs(alpha) < _ALPHA_LIMIT and _PHI_RANGE[0] <= inputs[0] <= _PHI_RANGE[1]
-                    and abs(inputs[1]) < _DELTA_E_LIMIT)
-        if np.max(np.abs(dx[_ZERO_DERIVS]) / scale) < TRIM_TOLERANCE and physical:
-            return TrimResult(V, h, gamma, states, inputs, float(alpha), residual, params)
-        if best is None or residual < best[0]:
-            best = (residual, alpha, inputs)
-    residual, alpha, inputs = best
-    raise ValueError(
-        f"no trim at V = {V:g} ft/s, h = {h:g} ft, gamma = {math.degrees(gamma):g} deg: "
-        f"best residual {residual:.3g} (alpha = {math.degrees(alpha):.3g} deg, "
-        f"Phi = {inputs[0]:.3g}, delta_e = {math.degrees(inputs[1]):.3g} deg)")
+            states = np.asarray(op.states, dtype=float)
+            inputs = np.asarray(op.inputs, dtype=float)
+            dx = np.asarray(plant.dynamics(0.0, states, inputs), dtype=float)
+        finite = bool(np.all(np.isfinite(dx)) and np.all(np.isfinite(states))
+                      and np.all(np.isfinite(inputs)))
+        residual = float(np.max(np.abs(dx[_ZERO_DERIVS]))) if finite else math.inf
+        scaled = float(np.max(np.abs(dx[_ZERO_DERIVS]) / scale)) if finite else math.inf
+        alpha = float(states[3] - states[2])
+        violations = _bound_violations(alpha, inputs)
+        if scaled < TRIM_TOLERANCE and not violations:
+            return TrimResult(V, h, gamma, states, inputs, alpha, residual, params)
+        attempts.append((scaled, alpha, inputs, violations, finite))
+    raise NoTrimError(_no_trim_reason(where, attempts, qbar, density_ratio))
+
+
+def _density_ratio_and_qbar(V: float, h: float, params: HFVParams) -> tuple[float, float]:
+    """ρ(h)/ρ0 and q̄ = ρ V²/2 [lbf/ft²] in Python floats (inf on overflow, no warning)."""
+    try:
+        ratio = math.exp(-(h - params.h0) / params.hs)
+    except OverflowError:
+        return math.inf, math.inf
+    return ratio, 0.5 * params.rho0 * ratio * V * V
+
+
+def _bound_violations(alpha: float, inputs: np.ndarray) -> list[str]:
+    """The physical trim bounds a candidate breaks, as phrases naming each bound."""
+    out = []
+    phi, de = float(inputs[0]), float(inputs[1])
+    if not abs(alpha) < _ALPHA_LIMIT:
+        out.append(f"|alpha| = {abs(math.degrees(alpha)):.3g} deg is not below its bound "
+                   f"{math.degrees(_ALPHA_LIMIT):g} deg")
+    if not phi >= _PHI_RANGE[0]:
+        out.append(f"Phi = {phi:.3g} is below its lower bound {_PHI_RANGE[0]:g}")
+    elif not phi <= _PHI_RANGE[1]:
+        out.append(f"Phi = {phi:.3g} is above its upper bound {_PHI_RANGE[1]:g}")
+    if not abs(de) < _DELTA_E_LIMIT:
+        out.append(f"|delta_e| = {abs(math.degrees(de)):.3g} deg is not below its bound "
+                   f"{math.degrees(_DELTA_E_LIMIT):g} deg")
+    return out
+
+
+def _no_trim_reason(where: str, attempts: list, qbar: float, density_ratio: float) -> str:
+    """Why no attempt gave a trim: an unphysical solution, no solution, or overflow."""
+    at = f"(qbar = {qbar:.3g} lbf/ft^2, rho/rho0 = {density_ratio:.3g})"
+    solved = [a for a in attempts if a[0] < TRIM_TOLERANCE]
+    if solved:
+        scaled, alpha, inputs, violations, _ = solved[0]
+        return (f"no physical trim at {where} {at}: the trim equations are solved "
+                f"(scaled residual {scaled:.3g}) but {'; '.join(violations)} "
+                f"(alpha = {math.degrees(alpha):.3g} deg, Phi = {inputs[0]:.3g}, "
+                f"delta_e = {math.degrees(inputs[1]):.3g} deg)")
+    finite = [a for a in attempts if a[4]]
+    if not finite:
+        return (f"no trim at {where} {at}: the model's forces are not finite at the "
+                f"solver's iterates (overflow), so the trim equations cannot be solved")
+    scaled, alpha, inputs, violations, _ = min(finite, key=lambda a: a[0])
+    where_stopped = (f"alpha = {math.degrees(alpha):.3g} deg, Phi = {inputs[0]:.3g}, "
+                     f"delta_e = {math.degrees(inputs[1]):.3g} deg")
+    extra = f"; that point also breaks: {'; '.join(violations)}" if violations else ""
+    return (f"no trim at {where} {at}: the solver found no solution of the trim "
+            f"equations (best scaled residual {scaled:.3g} against the tolerance "
+            f"{TRIM_TOLERANCE:g}, at {where_stopped}){extra}")
 
 
 def _derivative_scale(params: HFVParams, V: float) -> np.ndarray:

@@ -16,7 +16,7 @@ from hfvctl.actuators import ACTUATOR_CASES
 from hfvctl.closedloop import ClosedLoopSpec
 from hfvctl.controllers import CONTROLLERS
 from hfvctl.fast import fuse, numba_available
-from hfvctl.scenarios import Scenario, run
+from hfvctl.scenarios import Scenario, SolverSettings, run
 
 ENGINES = ["numpy"] + (["numba"] if numba_available() else [])
 N_POINTS = 1000
@@ -118,15 +118,22 @@ def test_fused_jacobian_matches_central_differences():
     assert np.all(np.abs(J - Jc) <= 1e-4 * row + 1e-12)
 
 
-def test_backends_agree_on_a_short_run():
+@pytest.mark.parametrize("method", ["CVODE-Adams", "CVODE-BDF", "LSODA"])
+def test_backends_agree_on_a_short_run(method):
     """Same solver, same equations: the two backends' histories coincide.
 
-    1e-6 of each signal's range is the issue's acceptance for the 200 s runs;
-    over 10 s the agreement is far tighter, so this catches any drift.
+    The right-hand sides are equal bit for bit, so every method takes the same
+    steps on both backends (CVODE's difference-quotient Jacobian included) and
+    the states are identical; the outputs differ by the rounding of
+    vectorised vs per-sample evaluation. 1e-6 of each signal's range is the
+    issue's acceptance for the 200 s runs.
     """
-    sc = Scenario(case="hysteresis", controller="aatc", t_final=10.0)
+    sc = Scenario(case="hysteresis", controller="aatc", t_final=10.0,
+                  solver=SolverSettings(method))
     a, b = run(sc, backend="fast"), run(sc, backend="interconnect")
     assert a.ok and b.ok
+    assert a.solver_stats["rhs_calls"] == b.solver_stats["rhs_calls"]
+    np.testing.assert_array_equal(a.states, b.states)
     assert a.output_labels == tuple(b.output_labels)
     np.testing.assert_array_equal(a.t, b.t)
     span = np.ptp(b.outputs, axis=1, keepdims=True)

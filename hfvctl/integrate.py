@@ -1,0 +1,360 @@
+"""Integrate a right-hand side on an output grid, with a terminal envelope root and progress.
+
+One interface for every method, so the backends (:mod:`hfvctl.scenarios`)
+only build a right-hand side and package the result:
+
+``CVODE-Adams``, ``CVODE-BDF``
+    SUNDIALS CVODE through scikit-sundae (``sksundae``). The right-hand side
+    writes into CVODE's own output array (``OdeProblem.rhs_into``); the
+    Newton iteration uses CVODE's internal difference-quotient Jacobian
+    (measured: fewer steps than hfvctl's fixed-step finite differences, see
+    the README); the envelope is a CVODE root function.
+``LSODA``, ``BDF``, ``Radau``, ``RK45``, ``DOP853``, ``RK23``
+    :func:`scipy.integrate.solve_ivp`, python-control's reference path; the
+    implicit ones get the problem's finite-difference Jacobian
+    (``OdeProblem.jac``), the envelope is a terminal event.
+
+If scikit-sundae cannot be imported, a CVODE method falls back to LSODA
+with one :class:`SolverFallbackWarning`, and the stats say which method ran.
+
+Examples
+--------
+>>> import numpy as np
+>>> from hfvctl.integrate import OdeProblem, SolverSettings, integrate
+>>> decay = OdeProblem(rhs=lambda t, x: -x)
+>>> out = integrate(decay, np.array([1.0]), np.linspace(0.0, 1.0, 11),
+...                 SolverSettings("CVODE-Adams", rtol=1e-10))
+>>> out.status, round(float(out.x[0, -1]), 8) == round(float(np.exp(-1.0)), 8)
+('ok', True)
+"""
+
+from __future__ import annotations
+
+import math
+import time
+import warnings
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+__all__ = ["SolverSettings", "OdeProblem", "Integration", "integrate", "METHODS",
+           "CVODE_METHODS", "SCIPY_METHODS", "RTOL_RANGE", "LARGE_STATES", "cvode_available",
+           "SolverFallbackWarning", "fd_jacobian"]
+
+CVODE_METHODS = ("CVODE-Adams", "CVODE-BDF")
+SCIPY_METHODS = ("LSODA", "BDF", "Radau", "RK45", "DOP853", "RK23")
+METHODS = CVODE_METHODS + SCIPY_METHODS
+_IMPLICIT = ("LSODA", "BDF", "Radau")
+#: Closed-loop states measured in ft or ft/s: they get ``atol_large`` (SPEC 5.3).
+LARGE_STATES = ("hfv_V", "hfv_h", "V_filter_V_ref", "V_filter_V_ref_dot", "h_filter_h_ref",
+                "h_filter_h_ref_dot")
+_EPS = float(np.finfo(float).eps)
+
+#: rtol each method honours. solve_ivp raises anything below 100 ε to 100 ε
+#: (with a UserWarning); SUNDIALS documents 1e-15 as its floor. Above 1e-3
+#: no method resolves the loop (its flexible mode at 50 rad/s has ζ = 0.02):
+#: e_V(200 s) is off by orders of magnitude, not by the tolerance.
+RTOL_RANGE = {m: (100 * _EPS if m in SCIPY_METHODS else 1e-15, 1e-3) for m in METHODS}
+
+# steps CVODE may take between two output samples before it gives up: the
+# loop needs ~10 per 50 ms sample; a factor 1000 leaves room for bursts
+_CVODE_MAX_STEPS_PER_SAMPLE = 10_000
+
+
+class SolverFallbackWarning(UserWarning):
+    """A requested solver is not installed; another one ran instead."""
+
+
+def cvode_available() -> bool:
+    """True if scikit-sundae (SUNDIALS CVODE) can be imported."""
+    try:
+        import sksundae.cvode  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def _positive(owner: str, name: str, value) -> float:
+    try:
+        value = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{owner}.{name} must be a number, got {value!r}") from None
+    if not math.isfinite(value) or value <= 0:
+        raise ValueError(f"{owner}.{name} must be positive and finite, got {value!r}")
+    return value
+
+
+@dataclass(frozen=True)
+class SolverSettings:
+    """Integrator settings (SPEC 5.3: tens of thousands of steps per 200 s run)."""
+
+    method: str = "CVODE-Adams"
+    """One of :data:`METHODS`. CVODE-Adams is the default: on the six
+    comparison runs, the paper preset and 600 s runs it gives LSODA's numbers
+    (within 1e-3 relative) with 4-7x fewer right-hand-side calls and in a
+    fraction of the time (README, Performance). LSODA stays one flag away;
+    BDF (scipy's and CVODE's) crawls on the hysteresis case, whose |u̇| terms
+    are not differentiable where the servo reverses."""
+    rtol: float = 1e-8
+    """Relative tolerance, within :data:`RTOL_RANGE` of the method."""
+    atol: float = 1e-10
+    """Absolute tolerance of angle, rate, flexible, actuator and controller states."""
+    atol_large: float = 1e-7
+    """Absolute tolerance of the ft and ft/s states (V, h and their references)."""
+    max_step: float = math.inf
+    """Largest step [s]."""
+
+    def __post_init__(self) -> None:
+        if self.method not in METHODS:
+            raise ValueError(f"unknown solver method {self.method!r}; expected one of {METHODS}")
+        for n in ("rtol", "atol", "atol_large"):
+            _positive("SolverSettings", n, getattr(self, n))
+        if self.max_step != math.inf:
+            _positive("SolverSettings", "max_step", self.max_step)
+        lo, hi = RTOL_RANGE[self.method]
+        if not lo <= self.rtol <= hi:
+            raise ValueError(f"rtol = {self.rtol:g} is outside [{lo:.3g}, {hi:g}], the range "
+                             f"that {self.method} honours")
+
+    def atol_for(self, state_labels: Sequence[str],
+                 large: Sequence[str] = LARGE_STATES) -> np.ndarray:
+        """Absolute tolerance per state: ``atol_large`` for the labels in ``large``."""
+        return np.array([self.atol_large if lab in large else self.atol
+                         for lab in state_labels])
+
+
+def fd_jacobian(fun: Callable, vectorized: bool = False) -> Callable:
+    """Forward-difference Jacobian of ``fun(t, x)`` with steps √ε·max(|x|, 1).
+
+    scipy's own estimate grows its step without bound for a state that
+    influences nothing (CATC's integrals, c = 0) until it overflows; this
+    one keeps a fixed relative step. n + 1 evaluations (one call when
+    ``fun`` is vectorised).
+    """
+    sqrt_eps = math.sqrt(_EPS)
+
+    def jac(t, x):
+        h = sqrt_eps * np.maximum(np.abs(x), 1.0)
+        f0 = fun(t, x)
+        if vectorized:
+            return (fun(t, x[:, None] + np.diag(h)) - f0[:, None]) / h
+        J = np.empty((x.size, x.size))
+        for j in range(x.size):
+            xp = x.copy()
+            xp[j] += h[j]
+            J[:, j] = (fun(t, xp) - f0) / h[j]
+        return J
+
+    return jac
+
+
+@dataclass(frozen=True)
+class OdeProblem:
+    """x' = f(t, x), as the integrators need it."""
+
+    rhs: Callable[[float, np.ndarray], np.ndarray]
+    """``rhs(t, x)`` returns the derivative (``x`` of shape ``(n,)``, or
+    ``(n, k)`` when ``vectorized``)."""
+    rhs_into: Callable[[float, np.ndarray, np.ndarray], None] | None = None
+    """``rhs_into(t, x, out)`` writes the derivative into ``out`` (CVODE's
+    array: no allocation per call); built from ``rhs`` if not given."""
+    jac: Callable[[float, np.ndarray], np.ndarray] | None = None
+    """Jacobian for scipy's implicit methods (:func:`fd_jacobian` of ``rhs``
+    if not given); evaluates ``rhs`` n + 1 times per call."""
+    margin: Callable[[float, np.ndarray], float] | None = None
+    """Envelope: the run stops where ``margin(t, x)`` falls through zero."""
+    vectorized: bool = False
+    """``rhs`` accepts ``(n, k)`` states."""
+
+
+@dataclass
+class Integration:
+    """What an integration returns.
+
+    ``t`` and ``x`` (shape ``(n, len(t))``) hold the output samples reached;
+    a run stopped by the envelope, the solver or an interrupt ends at the
+    last sample before it. ``status`` is ``ok``, ``event`` (the margin
+    crossed zero at ``event = (t, x)``), ``failed`` or ``interrupted``.
+    """
+
+    t: np.ndarray
+    x: np.ndarray
+    status: str
+    message: str
+    event: tuple[float, np.ndarray] | None
+    stats: dict = field(default_factory=dict)
+
+
+def integrate(problem: OdeProblem, x0: np.ndarray, t_eval: np.ndarray,
+              settings: SolverSettings, atol: np.ndarray | float | None = None,
+              progress: Callable[[float, float], None] | None = None) -> Integration:
+    """Integrate ``problem`` from ``x0`` at ``t_eval[0]`` and sample it at ``t_eval``.
+
+    Parameters
+    ----------
+    problem : OdeProblem
+    x0 : ndarray
+        Initial state.
+    t_eval : ndarray
+        Output times, increasing; the horizon is ``t_eval[-1]``.
+    settings : SolverSettings
+    atol : ndarray or float, optional
+        Absolute tolerance per state (``settings.atol`` if omitted).
+    progress : callable, optional
+        ``progress(t, t_final)``, called about once per wall-clock second.
+
+    Returns
+    -------
+    Integration
+        Histories and ``stats``: ``method`` (the one that ran), ``rhs_calls``
+        (the solver's, without Jacobian evaluations), ``jacobians``,
+        ``rhs_evaluations`` (all, Jacobians included), ``root_calls``,
+        ``steps`` (``None`` where the library does not report it) and
+        ``wall_time_s`` of the integration alone.
+    """
+    x0 = np.array(x0, dtype=float)
+    t_eval = np.asarray(t_eval, dtype=float)
+    if t_eval.ndim != 1 or t_eval.size < 2 or np.any(np.diff(t_eval) <= 0):
+        raise ValueError("t_eval must be increasing with at least two samples")
+    atol = settings.atol if atol is None else atol
+    method = settings.method
+    if method in CVODE_METHODS and not cvode_available():
+        warnings.warn(f"scikit-sundae (SUNDIALS CVODE) is not installed: {method} falls back "
+                      "to LSODA (pip install scikit-sundae)", SolverFallbackWarning,
+                      stacklevel=2)
+        method = "LSODA"
+    start = time.perf_counter()
+    with warnings.catch_warnings():
+        # overflow while a diverging run leaves the envelope is reported as the event
+        warnings.simplefilter("ignore", RuntimeWarning)
+        if method in CVODE_METHODS:
+            out = _integrate_cvode(problem, x0, t_eval, settings, method, atol, progress)
+        else:
+            out = _integrate_scipy(problem, x0, t_eval, settings, method, atol, progress)
+    out.stats["method"] = method
+    out.stats["wall_time_s"] = time.perf_counter() - start
+    return out
+
+
+class _Progress:
+    """Calls ``progress(t, t_final)`` at most once per wall-clock second."""
+
+    def __init__(self, progress, t_final):
+        self.progress, self.t_final = progress, t_final
+        self.next = time.perf_counter() + 1.0
+
+    def __call__(self, t):
+        if self.progress is not None and time.perf_counter() >= self.next:
+            self.next = time.perf_counter() + 1.0
+            self.progress(float(t), self.t_final)
+
+
+def _integrate_cvode(problem, x0, t_eval, settings, method, atol, progress) -> Integration:
+    from sksundae.cvode import CVODE
+
+    rhsfn = problem.rhs_into
+    if rhsfn is None:
+        rhs = problem.rhs
+
+        def rhsfn(t, x, out):
+            out[:] = rhs(t, x)
+
+    root_calls = [0]
+    options = dict(method=method.split("-", 1)[1], rtol=settings.rtol,
+                   atol=np.asarray(atol, dtype=float) if np.ndim(atol) else float(atol),
+                   max_step=0.0 if settings.max_step == math.inf else settings.max_step,
+                   max_num_steps=_CVODE_MAX_STEPS_PER_SAMPLE)
+    if problem.margin is not None:
+        margin = problem.margin
+
+        def envelope(t, x, g):
+            root_calls[0] += 1
+            g[0] = margin(t, x)
+
+        envelope.terminal = [True]
+        envelope.direction = [-1]
+        options.update(eventsfn=envelope, num_events=1)
+    solver = CVODE(rhsfn, **options)
+    t_final = float(t_eval[-1])
+    xs = np.empty((t_eval.size, x0.size))
+    xs[0] = x0
+    report = _Progress(progress, t_final)
+    status, message, event, k = "ok", "reached t_final", None, 1
+    res = solver.init_step(float(t_eval[0]), x0)
+    try:
+        for k in range(1, t_eval.size):
+            res = solver.step(float(t_eval[k]), "normal", t_final)
+            if res.status == 2:  # the envelope root
+                status, message = "event", "envelope crossed"
+                event = (float(res.t), np.array(res.y))
+                break
+            if res.status < 0:
+                status, message = "failed", res.message
+                break
+            xs[k] = res.y
+            report(t_eval[k])
+        else:
+            k = t_eval.size
+    except KeyboardInterrupt:
+        status, message = "interrupted", "interrupted"
+    n = x0.size
+    stats = {"rhs_calls": int(res.nfev), "jacobians": int(res.njev),
+             "rhs_evaluations": int(res.nfev) + int(res.njev) * n,
+             "root_calls": root_calls[0], "steps": None}
+    return Integration(t_eval[:k].copy(), xs[:k].T.copy(), status, message, event, stats)
+
+
+def _integrate_scipy(problem, x0, t_eval, settings, method, atol, progress) -> Integration:
+    from scipy.integrate import solve_ivp
+
+    calls, jac_calls, root_calls, step_calls = [0], [0], [0], [0]
+    rhs = problem.rhs
+
+    def fun(t, x):
+        calls[0] += 1
+        return rhs(t, x)
+
+    events = []
+    if problem.margin is not None:
+        margin = problem.margin
+
+        def envelope(t, x):
+            root_calls[0] += 1
+            return margin(t, x)
+
+        envelope.terminal = True
+        envelope.direction = -1
+        events.append(envelope)
+    report = _Progress(progress, float(t_eval[-1]))
+
+    def every_step(t, x):  # solve_ivp evaluates events once per step (and never roots this one)
+        step_calls[0] += 1
+        report(t)
+        return 1.0
+
+    events.append(every_step)
+    kwargs = dict(rtol=max(settings.rtol, RTOL_RANGE[method][0]), atol=atol,
+                  max_step=settings.max_step, events=events, t_eval=t_eval,
+                  vectorized=problem.vectorized)
+    if method in _IMPLICIT:
+        jac = problem.jac if problem.jac is not None else fd_jacobian(rhs, problem.vectorized)
+
+        def counted_jac(t, x):
+            jac_calls[0] += 1
+            return jac(t, x)
+
+        kwargs["jac"] = counted_jac
+    sol = solve_ivp(fun, (float(t_eval[0]), float(t_eval[-1])), x0, method=method, **kwargs)
+    status, message, event = "ok", "reached t_final", None
+    if problem.margin is not None and sol.status == 1 and len(sol.t_events[0]):
+        status, message = "event", "envelope crossed"
+        event = (float(sol.t_events[0][0]), np.array(sol.y_events[0][0]))
+    elif sol.status < 0:
+        status, message = "failed", sol.message
+    n = x0.size
+    stats = {"rhs_calls": calls[0], "jacobians": jac_calls[0],
+             "rhs_evaluations": calls[0] + jac_calls[0] * (n + 1),
+             "root_calls": root_calls[0], "steps": max(step_calls[0] - 1, 0),
+             "lu_decompositions": int(sol.nlu)}
+    return Integration(sol.t, sol.y, status, message, event, stats)
