@@ -36,7 +36,8 @@ from hfvctl.actuators import (
 
 __all__ = ["fig1_curves", "plot_deadzone", "plot_hysteresis", "figure_actuators",
            "plot_signal", "figure_tracking", "figure_states_controls", "figure_error_summary",
-           "save_figure", "CONTROLLER_STYLE"]
+           "save_figure", "CONTROLLER_STYLE", "error_bands", "plot_error_band", "plot_cdf",
+           "plot_burst_correlations", "figure_campaign", "figure_sweep"]
 
 #: Line style of each controller in comparison figures.
 CONTROLLER_STYLE = {"aatc": dict(color="C0", lw=1.4, label="AATC"),
@@ -188,6 +189,119 @@ def figure_error_summary(results: dict):
                 ax.set_xlabel("t [s]")
     axes[0, 0].legend(fontsize=8)
     fig.suptitle("Tracking error magnitude (log): AATC vs CATC")
+    return fig
+
+
+def error_bands(records: list[dict], case: str, controller: str, signal: str):
+    """``(t, p5, p50, p95)`` of ``abs_e_V`` or ``abs_e_h`` over a campaign's finished runs.
+
+    Uses the 1 Hz histories of the records (:func:`hfvctl.campaign.run_record`);
+    runs that stopped early are left out (they are counted in the summary).
+    """
+    hs = [r["history"] for r in records
+          if r["row"]["case"] == case and r["row"]["controller"] == controller
+          and r["row"]["status"] == "ok" and r["history"]]
+    if not hs:
+        return None
+    n = min(len(h["t"]) for h in hs)
+    values = np.array([h[signal][:n] for h in hs])
+    p5, p50, p95 = np.quantile(values, [0.05, 0.5, 0.95], axis=0)
+    return np.asarray(hs[0]["t"][:n]), p5, p50, p95
+
+
+def plot_error_band(ax, records: list[dict], case: str, signal: str,
+                    controllers=("aatc", "catc")):
+    """Median and 5-95 % band of |e|(t) per controller, log axis."""
+    for k in controllers:
+        band = error_bands(records, case, k, signal)
+        if band is None:
+            continue
+        t, p5, p50, p95 = band
+        style = CONTROLLER_STYLE.get(k, dict(label=k.upper()))
+        ax.fill_between(t, np.maximum(p5, 1e-12), np.maximum(p95, 1e-12), alpha=0.25,
+                        color=style.get("color"))
+        ax.plot(t, np.maximum(p50, 1e-12), **style)
+    ax.set_yscale("log")
+    ax.grid(alpha=0.3)
+    return ax
+
+
+def plot_cdf(ax, rows: list[dict], case: str, key: str = "e_V_final",
+             controllers=("aatc", "catc")):
+    """Empirical CDF of |``key``| per controller over the ok runs (log x axis)."""
+    for k in controllers:
+        v = np.sort([abs(r[key]) for r in rows if r["case"] == case and r["controller"] == k
+                     and r["status"] == "ok"])
+        if v.size:
+            ax.step(np.maximum(v, 1e-12), np.arange(1, v.size + 1) / v.size, where="post",
+                    **CONTROLLER_STYLE.get(k, dict(label=k.upper())))
+    ax.set_xscale("log")
+    ax.set_ylim(0, 1.02)
+    ax.grid(alpha=0.3)
+    return ax
+
+
+def plot_burst_correlations(ax, correlations: list[tuple[str, float]]):
+    """Horizontal bars: Spearman correlation of each dispersed parameter with δe_cmd jumps."""
+    if not correlations:
+        ax.text(0.5, 0.5, "no bursts: nothing to correlate", ha="center", va="center",
+                transform=ax.transAxes)
+        ax.set_axis_off()
+        return ax
+    names = [c[0].removeprefix("param.") for c in correlations][::-1]
+    ax.barh(names, [c[1] for c in correlations][::-1], color="C2")
+    ax.axvline(0.0, color="k", lw=0.8)
+    ax.set_xlim(-1, 1)
+    ax.set_xlabel("Spearman ρ with δe_cmd jumps (AATC)")
+    return ax
+
+
+def figure_campaign(rows: list[dict], records: list[dict]):
+    """A campaign on one page: per case, |e_V|(t) and |e_h|(t) bands, the CDF of |e_V(T)|,
+    and the parameters most correlated with bursts."""
+    from hfvctl.campaign import burst_correlations
+
+    cases = sorted({r["case"] for r in rows})
+    fig, axes = plt.subplots(len(cases), 4, figsize=(17, 3.6 * len(cases)),
+                             constrained_layout=True, squeeze=False)
+    for i, case in enumerate(cases):
+        plot_error_band(axes[i, 0], records, case, "abs_e_V")
+        axes[i, 0].set_title(f"{case}: |e_V| median, 5-95 %")
+        axes[i, 0].set_ylabel("|e_V| [ft/s]")
+        plot_error_band(axes[i, 1], records, case, "abs_e_h")
+        axes[i, 1].set_title(f"{case}: |e_h| median, 5-95 %")
+        axes[i, 1].set_ylabel("|e_h| [ft]")
+        plot_cdf(axes[i, 2], rows, case)
+        axes[i, 2].set_title(f"{case}: CDF of |e_V(T)|")
+        axes[i, 2].set_xlabel("|e_V(T)| [ft/s]")
+        plot_burst_correlations(axes[i, 3], burst_correlations(
+            [r for r in rows if r["case"] == case]))
+        axes[i, 3].set_title(f"{case}: what bursts correlate with")
+        for a in axes[i, :2]:
+            a.set_xlabel("t [s]")
+        axes[i, 0].legend(fontsize=8)
+    n = len({r["run"] for r in rows})
+    fig.suptitle(f"Campaign: {n} truth samples")
+    return fig
+
+
+def figure_sweep(levels: dict[str, float], summaries: dict[str, dict]):
+    """Fraction of runs with accurate velocity tracking vs dispersion level, per case/controller."""
+    fig, ax = plt.subplots(figsize=(6.5, 4.2), constrained_layout=True)
+    keys = sorted({k for s in summaries.values() for k in s})
+    order = sorted(levels, key=levels.get)
+    for key in keys:
+        x = [levels[n] for n in order if key in summaries[n]]
+        y = [summaries[n][key]["pct_accurate_velocity"] for n in order if key in summaries[n]]
+        ctrl = key.split("/")[1]
+        style = dict(CONTROLLER_STYLE.get(ctrl, {}))
+        style["label"] = key
+        ax.plot(x, y, marker="o", **style)
+    ax.set_xlabel("dispersion level L [%]")
+    ax.set_ylabel("runs with accurate velocity tracking [%]")
+    ax.set_ylim(-2, 102)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
     return fig
 
 
