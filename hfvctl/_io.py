@@ -3,24 +3,59 @@
 from __future__ import annotations
 
 import os
-import tempfile
+import secrets
 from collections.abc import Callable
 from pathlib import Path
 
 __all__ = ["atomic_write_text", "atomic_write"]
 
+_ATTEMPTS = 100
+
+
+def _create_temporary(path: Path) -> Path:
+    """Create an empty, new file beside ``path`` with mode 0666 less the umask.
+
+    ``tempfile.mkstemp`` would create it 0600 whatever the umask; opening with
+    ``O_CREAT | O_EXCL`` and mode 0o666 lets the kernel apply the umask (and
+    any default ACL) exactly as for a file the program writes directly, with
+    no need to read the process-wide umask.
+    """
+    for _ in range(_ATTEMPTS):
+        tmp = path.parent / f".{path.stem}.{secrets.token_hex(6)}{path.suffix}"
+        try:
+            fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
+        except FileExistsError:
+            continue
+        os.close(fd)
+        return tmp
+    raise FileExistsError(f"could not create a temporary file beside {path}")
+
 
 def atomic_write(path: Path, write: Callable[[Path], None]) -> None:
-    """Call ``write(tmp)`` on a temporary file beside ``path``, then rename it."""
+    """Call ``write(tmp)`` on a temporary file beside ``path``, then rename it.
+
+    The result has the permissions of a newly created file (0666 less the
+    umask). If ``write`` raises, ``path`` is left as it was and the
+    temporary file is removed.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from pathlib import Path
+    >>> from hfvctl._io import atomic_write
+    >>> with tempfile.TemporaryDirectory() as d:
+    ...     atomic_write(Path(d) / "a.txt", lambda tmp: tmp.write_text("hi"))
+    ...     (Path(d) / "a.txt").read_text()
+    'hi'
+    """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=path.suffix)
-    os.close(fd)
+    tmp = _create_temporary(path)
     try:
-        write(Path(tmp))
+        write(tmp)
         os.replace(tmp, path)
     except BaseException:
-        Path(tmp).unlink(missing_ok=True)
+        tmp.unlink(missing_ok=True)
         raise
 
 

@@ -2,6 +2,8 @@
 linearisation vs finite differences of the oracle, modes and zeros."""
 
 import math
+import re
+import warnings
 
 import numpy as np
 import oracle
@@ -10,7 +12,13 @@ import scipy.linalg
 from conftest import SPEC_STATES
 
 from hfvctl.params import HFVParams
-from hfvctl.trim import calibrate_flexible_forcing, linearize_cruise, modal_summary, trim_cruise
+from hfvctl.trim import (
+    NoTrimError,
+    calibrate_flexible_forcing,
+    linearize_cruise,
+    modal_summary,
+    trim_cruise,
+)
 
 ZETA1, ZETA2, OMEGA1, OMEGA2 = 0.02, 0.02, 21.6, 50.5  # SPEC 2 table
 HS = 21358.8  # SPEC 2 table, ft
@@ -117,6 +125,59 @@ def test_no_trim_raises_with_residual(V, h):
 def test_invalid_condition_raises_naming_the_value(kwargs, pattern):
     with pytest.raises(ValueError, match=pattern):
         trim_cruise(**kwargs)
+
+
+def _quiet_failure(pattern, *args, **kwargs):
+    """trim_cruise(*args, **kwargs) raises a NoTrimError matching ``pattern``
+    and emits no warning at all (numpy overflow warnings included)."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        with pytest.raises(NoTrimError, match=pattern) as exc:
+            trim_cruise(*args, **kwargs)
+    assert [f"{w.category.__name__}: {w.message}" for w in caught] == []
+    assert isinstance(exc.value, ValueError)
+    return str(exc.value)
+
+
+@pytest.mark.parametrize("V,h", [(1e308, 85000.0), (7700.0, -3e7)])
+def test_overflowing_condition_raises_clearly_without_warnings(V, h):
+    # 1e308^2 overflows qbar; h = -3e7 ft overflows exp((h0 - h)/hs) (it used
+    # to escape as an OverflowError from math.exp).
+    _quiet_failure(r"dynamic pressure rho\(h\) V\^2 / 2 overflows", V, h)
+
+
+@pytest.mark.parametrize("args,kwargs,bound,value", [
+    # h = -100 ft: the exponential density is 53.7 rho0, the drag needs Phi = 8.4.
+    ((7700.0, -100.0), {}, r"Phi = 8\.4 is above its upper bound 1\.5", ("Phi", 8.3972)),
+    ((1e5, 85000.0), {}, r"Phi = 26\.4 is above its upper bound 1\.5", ("Phi", 26.367)),
+    # a steep dive needs negative thrust
+    ((7700.0, 85000.0), {"gamma": -0.2}, r"Phi = -0\.0166 is below its lower bound 0",
+     ("Phi", -0.016582)),
+    # too little dynamic pressure for the elevator to balance the moment
+    ((3000.0, 85000.0), {}, r"\|delta_e\| = 60\.7 deg is not below its bound 45 deg",
+     ("delta_e", math.radians(60.746))),
+])
+def test_unphysical_trim_names_the_bound(args, kwargs, bound, value, oracle_trim):
+    msg = _quiet_failure(bound, *args, **kwargs)
+    assert msg.startswith("no physical trim") and "the trim equations are solved" in msg
+    assert "solver found no solution" not in msg
+    # Independent: the oracle's fsolve trim is that same unphysical root.
+    x, u = oracle_trim(args[0], args[1], _P(), kwargs.get("gamma", 0.0))
+    got = u[0] if value[0] == "Phi" else u[1]
+    # the values quoted to 5 significant digits
+    assert got == pytest.approx(value[1], rel=5e-5)
+
+
+@pytest.mark.parametrize("V,h,extra", [
+    (2000.0, 85000.0, r"\|delta_e\| = 108 deg is not below its bound 45 deg"),
+    (7700.0, 150000.0, r"\|alpha\| = 25\.2 deg is not below its bound 20 deg"),
+    (7700.0, 1e9, r"qbar = 0 lbf/ft\^2"),  # the density underflows to 0
+])
+def test_unsolved_trim_says_so_without_warnings(V, h, extra):
+    msg = _quiet_failure(r"the solver found no solution of the trim equations "
+                         r"\(best scaled residual", V, h)
+    assert re.search(extra, msg), msg
+    assert "the trim equations are solved" not in msg
 
 
 # ----------------------------------------------------------------- calibration
