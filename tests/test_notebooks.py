@@ -26,7 +26,7 @@ import pytest
 NOTEBOOK_DIR = Path(__file__).resolve().parents[1] / "notebooks"
 NOTEBOOKS = sorted(NOTEBOOK_DIR.glob("*.ipynb"))
 EXPECTED = ("01_blocks_and_interconnect.ipynb", "02_trim_and_linearize_at_cruise.ipynb",
-            "03_aatc_vs_catc.ipynb")
+            "03_aatc_vs_catc.ipynb", "04_robustness.ipynb")
 KERNEL = "python3"
 CELL_TIMEOUT = 600  # s per cell
 REL = 1e-9
@@ -195,3 +195,23 @@ def test_notebook03_key_numbers_match_cli(executed, capsys, tmp_path):
             cli = m["e_V"]["at"]["200"]
             nb = key[case][controller]
             assert _same(nb, cli), (case, controller, nb, cli)
+
+
+@pytest.mark.slow
+def test_notebook04_key_numbers_match_cli(executed, tmp_path):
+    key = executed("04_robustness.ipynb")["key_numbers"]
+    assert key is not None, "notebook 04 defines no KEY_NUMBERS"
+    out = tmp_path / "campaign"
+    proc = subprocess.run([sys.executable, "-m", "hfvctl.cli", "campaign", "--n", "6",
+                           "--seed", "3", "--cases", "hysteresis", "--controllers", "aatc,catc",
+                           "--preset", "tuned", "--dispersion", "10%", "--t-final", "60",
+                           "--no-figures", "--out", str(out)], capture_output=True, text=True,
+                          timeout=900)
+    assert proc.returncode == 0, proc.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert set(key) == set(summary)
+    for group, nb in key.items():
+        cli = summary[group]
+        for k in ("runs", "pct_ok", "pct_accurate_velocity", "pct_chattering"):
+            assert nb[k] == cli[k], (group, k)
+        assert _same(nb["p50_abs_e_V_final"], cli["abs_e_V_final"]["p50"]), group
