@@ -375,21 +375,26 @@ def execute(fn: Callable, spec: CampaignSpec, tasks: Sequence, on_done: Callable
         for task in tasks:
             on_done(fn(spec, task))
         return
-    import concurrent.futures as cf
     import multiprocessing
 
-    pool = cf.ProcessPoolExecutor(max_workers=workers,
-                                  mp_context=multiprocessing.get_context("spawn"))
+    # multiprocessing.Pool, not concurrent.futures: on Ctrl-C its public terminate()
+    # stops the workers at once instead of waiting for the runs in flight
+    pool = multiprocessing.get_context("spawn").Pool(workers)
     try:
-        futures = [pool.submit(fn, spec, task) for task in tasks]
-        for fut in cf.as_completed(futures):
-            on_done(fut.result())
+        for record in pool.imap_unordered(_call, [(fn, spec, task) for task in tasks]):
+            on_done(record)
     except BaseException:
-        for fut in futures:
-            fut.cancel()
-        pool.shutdown(wait=True, cancel_futures=True)
+        pool.terminate()
         raise
-    pool.shutdown(wait=True)
+    else:
+        pool.close()
+    finally:
+        pool.join()
+
+
+def _call(args):
+    fn, spec, task = args
+    return fn(spec, task)
 
 
 def run_campaign(spec: CampaignSpec, out: str | os.PathLike[str], workers: int = 1,
