@@ -108,6 +108,7 @@ def main(argv=None) -> int:
                          "with LSODA)")
     ap.add_argument("--t-final", type=float, default=200.0)
     ap.add_argument("--methods", default=",".join(METHODS))
+    ap.add_argument("--backends", default=",".join(BACKENDS))
     ap.add_argument("--quick", action="store_true", help="1 repeat, 20 s horizon")
     ap.add_argument("--skip-comparison", action="store_true")
     ap.add_argument("--out", default=str(Path(__file__).parent / "results"
@@ -117,13 +118,14 @@ def main(argv=None) -> int:
         args.repeats, args.ic_comparison_repeats, args.t_final = 1, 1, 20.0
         args.ic_lsoda_repeats = 1
     methods = args.methods.split(",")
+    backends = args.backends.split(",")
     solvers = {m: SolverSettings(method=m) for m in methods}
 
     print("warm-up ...", flush=True)
     for solver in solvers.values():
         warm = Scenario(case="hysteresis", t_final=1.0, solver=solver)
-        run(warm, backend="fast")
-        run(warm, backend="interconnect")
+        for b in backends:
+            run(warm, backend=b)
 
     ref = next(iter(solvers.values()))
     report = {"machine": {"python": sys.version.split()[0], "platform": platform.platform(),
@@ -145,7 +147,7 @@ def main(argv=None) -> int:
     for name, make in benches.items():
         print(f"{name}:", flush=True)
         entry: dict = {}
-        for b in BACKENDS:
+        for b in backends:
             entry[b] = {}
             for m, solver in solvers.items():
                 reps = args.repeats

@@ -48,7 +48,8 @@ import numpy as np
 from hfvctl import __version__
 from hfvctl._io import atomic_write_text
 from hfvctl.actuators import ACTUATOR_CASES
-from hfvctl.controllers import CONTROLLERS, PRESETS
+from hfvctl.closedloop import BUILTIN_CONTROLLERS
+from hfvctl.controllers import PRESETS
 from hfvctl.disturbances import Disturbances
 from hfvctl.integrate import SolverSettings
 from hfvctl.metrics import compute_metrics, max_abs_after, window_rms
@@ -74,13 +75,14 @@ EXECUTORS = ("serial", "processes", "dask")
 _HISTORY_RATE = 1.0  # Hz of the |e_V|, |e_h| histories kept for the band figures
 
 
-def _tuple_of(name: str, values, allowed: Sequence[str]) -> tuple[str, ...]:
+def _tuple_of(name: str, values, allowed: Sequence[str], own: bool = False
+              ) -> tuple[str, ...]:
     if isinstance(values, str):
         values = tuple(v.strip() for v in values.split(",") if v.strip())
     values = tuple(values)
     if not values:
         raise ValueError(f"{name} must name at least one of {tuple(allowed)}")
-    bad = [v for v in values if v not in allowed]
+    bad = [v for v in values if v not in allowed and not (own and ":" in v)]
     if bad:
         raise ValueError(f"unknown {name} {', '.join(map(repr, bad))}; expected some of "
                          f"{tuple(allowed)}")
@@ -114,6 +116,9 @@ class CampaignSpec:
     design_model: str = "nominal"
     """``nominal``: the controller is designed on ``HFVParams()`` (SPEC 9); ``truth``:
     on the sample itself (perfect model knowledge)."""
+    actuator_blocks: dict[str, str] | None = None
+    """Actuators of your own, ``{"Phi" | "delta_e": "MODULE:FUNCTION"}`` (they run on the
+    interconnect backend)."""
 
     def __post_init__(self) -> None:
         for name in ("n", "seed"):
@@ -123,8 +128,13 @@ class CampaignSpec:
                                  f"{int(name == 'n')}, got {v!r}")
             object.__setattr__(self, name, int(v))
         object.__setattr__(self, "cases", _tuple_of("case", self.cases, ACTUATOR_CASES))
-        object.__setattr__(self, "controllers",
-                           _tuple_of("controller", self.controllers, CONTROLLERS))
+        object.__setattr__(self, "controllers", _tuple_of(
+            "controller", self.controllers, BUILTIN_CONTROLLERS, own=True))
+        blocks = self.actuator_blocks or {}
+        if any(s not in ("Phi", "delta_e") or not isinstance(b, str) or ":" not in b
+               for s, b in blocks.items()):
+            raise ValueError(f"actuator_blocks must map Phi / delta_e to 'MODULE:FUNCTION', got "
+                             f"{blocks!r}")
         if self.preset not in PRESETS:
             raise ValueError(f"unknown preset {self.preset!r}; expected one of {tuple(PRESETS)}")
         if isinstance(self.dispersion, str):
@@ -157,7 +167,9 @@ class CampaignSpec:
                         t_final=float(self.t_final), solver=self.solver, params=sample.params,
                         design_params=HFVParams() if self.design_model == "nominal" else None,
                         actuator_overrides=sample.actuators or None,
-                        disturbances=self.disturbances, seed=noise_seed)
+                        disturbances=self.disturbances, seed=noise_seed,
+                        actuator_blocks=dict(self.actuator_blocks) if self.actuator_blocks
+                        else None)
 
     def to_dict(self) -> dict:
         """Plain data (what ``campaign.toml`` holds, less the version)."""
@@ -168,6 +180,8 @@ class CampaignSpec:
                         "atol": self.solver.atol, "atol_large": self.solver.atol_large}}
         if self.solver.max_step != math.inf:
             d["solver"]["max_step"] = self.solver.max_step
+        if self.actuator_blocks:
+            d["actuator_blocks"] = dict(self.actuator_blocks)
         return d
 
     def to_toml(self) -> str:
@@ -178,10 +192,14 @@ class CampaignSpec:
                  f'hfvctl_version = "{__version__}"']
         d = self.to_dict()
         solver = d.pop("solver")
+        blocks = d.pop("actuator_blocks", None)
         for k, v in d.items():
             lines.append(f"{k} = {json.dumps(v)}")
         lines.append("\n[solver]")
         lines += [f"{k} = {json.dumps(v)}" for k, v in solver.items()]
+        if blocks:
+            lines.append("\n[actuator_blocks]")
+            lines += [f"{k} = {json.dumps(v)}" for k, v in blocks.items()]
         lines.append("\n[dispersion]\n" + _indent_tables(dump_dispersion(self.dispersion),
                                                           "dispersion"))
         if self.disturbances is not None:
@@ -245,6 +263,8 @@ def run_record(spec: CampaignSpec, task: tuple[int, str, str]) -> dict:
     scenario = spec.scenario(run_index, case, controller)
     sample = spec.dispersion.sample(sample_generator(spec.seed, run_index), actuator_case=case)
     result = run(scenario)
+    if result.status == "interrupted":  # Ctrl-C inside the solver: not a record, stop here
+        raise KeyboardInterrupt
     row: dict = {"run": run_index, "case": case, "controller": controller,
                  "status": result.status, "diverged_at": result.diverged_at,
                  "e_V_final": math.nan, "e_h_final": math.nan,

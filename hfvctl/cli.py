@@ -205,6 +205,11 @@ def _csv_text(result) -> str:
     return buf.getvalue()
 
 
+def _stem(scenario) -> str:
+    c = scenario.controller if isinstance(scenario.controller, str) else "custom"
+    return f"{scenario.case}_{c.replace(':', '.')}"
+
+
 def _write_run(result, out: Path, figures: bool) -> list[Path]:
     from hfvctl._io import atomic_write_text
     from hfvctl.figures import figure_states_controls, figure_tracking, save_figure
@@ -212,7 +217,7 @@ def _write_run(result, out: Path, figures: bool) -> list[Path]:
 
     out.mkdir(parents=True, exist_ok=True)
     sc = result.scenario
-    stem = f"{sc.case}_{sc.controller}"
+    stem = _stem(sc)
     written = [out / f"{stem}.csv"]
     atomic_write_text(written[0], _csv_text(result))
     if figures and result.t.size > 1:
@@ -227,7 +232,9 @@ def _write_run(result, out: Path, figures: bool) -> list[Path]:
 def _solver(args):
     from hfvctl.scenarios import SolverSettings
 
-    return SolverSettings(method=args.method, rtol=args.rtol)
+    d = SolverSettings()
+    return SolverSettings(method=args.method or d.method,
+                          rtol=args.rtol if args.rtol is not None else d.rtol)
 
 
 def _design_params(args):
@@ -265,21 +272,58 @@ def _disturbances(args):
     return load_disturbances(args.disturbance)
 
 
-def cmd_simulate(args) -> int:
-    from hfvctl.scenarios import Scenario, run
+def _actuator_blocks(args, base=None):
+    blocks = dict(base or {})
+    for flag, signal in (("actuator_phi", "Phi"), ("actuator_de", "delta_e")):
+        if getattr(args, flag, None):
+            blocks[signal] = getattr(args, flag)
+    return blocks or None
 
-    scenario = Scenario(case=args.case, controller=args.controller, preset=args.preset,
-                        t_final=args.t_final, solver=_solver(args),
-                        sample_rate=args.sample_rate, params=_params(args),
-                        design_params=_design_params(args),
-                        actuator_overrides=_actuator_overrides(args),
-                        disturbances=_disturbances(args), seed=args.seed)
+
+def _scenario(args):
+    """The run: a ``--scenario`` file (or the defaults), then every flag given on top."""
+    import dataclasses
+
+    from hfvctl.scenarios import Scenario
+
+    if args.scenario:
+        from hfvctl.scenario_file import load_scenario
+
+        base = load_scenario(args.scenario)
+    else:
+        base = Scenario()
+    changes = {f: getattr(args, f) for f in ("case", "controller", "preset", "t_final",
+                                             "sample_rate", "V_c", "h_c", "V0", "h0", "seed")
+               if getattr(args, f) is not None}
+    solver = {k: v for k, v in (("method", args.method), ("rtol", args.rtol)) if v is not None}
+    if solver:
+        changes["solver"] = dataclasses.replace(base.solver, **solver)
+    if args.params:
+        changes["params"] = _params(args)
+    if args.design_params is not None:
+        changes["design_params"] = _design_params(args)
+    if args.actuator_params:
+        changes["actuator_overrides"] = _actuator_overrides(args)
+    if args.disturbance:
+        changes["disturbances"] = _disturbances(args)
+    blocks = _actuator_blocks(args, base.actuator_blocks)
+    if blocks:
+        changes["actuator_blocks"] = blocks
+    return dataclasses.replace(base, **changes)
+
+
+def cmd_simulate(args) -> int:
+    from hfvctl.scenario_file import save_scenario
+    from hfvctl.scenarios import run
+
+    scenario = _scenario(args)
     result = run(scenario, backend=args.backend,
                  progress=_progress_printer(scenario.label()))
     if result.status == "no_trim":
         print(f"hfvctl: error: {result.message}", file=sys.stderr)
         return EXIT_BAD_INPUT
     written = _write_run(result, Path(args.out), figures=not args.no_figures)
+    written.append(save_scenario(scenario, Path(args.out) / "scenario.toml"))
     for p in written:
         print(f"wrote {p}")
     if result.status == "interrupted":
@@ -307,11 +351,22 @@ def _comparison(args, out: Path):
         print(f"[{k}/{n}] {res.scenario.label()}: {res.status} in {res.wall_time:.1f} s",
               flush=True)
 
-    results = run_comparison(preset=args.preset, t_final=args.t_final, solver=_solver(args),
+    controllers = tuple(c.strip() for c in args.controllers.split(",") if c.strip())
+    blocks = _actuator_blocks(args)
+    extra = {"actuator_blocks": blocks} if blocks else {}
+    results = run_comparison(controllers=controllers, preset=args.preset,
+                             t_final=args.t_final, solver=_solver(args),
                              backend=args.backend, jobs=args.jobs, on_done=on_done,
-                             sample_rate=args.sample_rate, params=_params(args))
+                             sample_rate=args.sample_rate, params=_params(args), **extra)
     metrics = comparison_metrics(results)
     out.mkdir(parents=True, exist_ok=True)
+    from hfvctl._io import atomic_write_text
+    from hfvctl.scenario_file import save_scenario
+
+    for by in results.values():  # the time histories and how to rerun each one
+        for r in by.values():
+            atomic_write_text(out / f"{_stem(r.scenario)}.csv", _csv_text(r))
+            save_scenario(r.scenario, out / f"{_stem(r.scenario)}.scenario.toml")
     _write_json(out / "metrics.json", metrics)
     print(f"wrote {out / 'metrics.json'}")
     if not args.no_figures:
@@ -323,8 +378,6 @@ def _comparison(args, out: Path):
         print(f"wrote figures to {out}")
     table = comparison_table(metrics)
     text = table + "\n\n" + "\n".join(conclusions(metrics)) + "\n"
-    from hfvctl._io import atomic_write_text
-
     atomic_write_text(out / "comparison.txt", text)
     print(text)
     failed = [r for by in results.values() for r in by.values() if not r.ok]
@@ -400,7 +453,7 @@ def _campaign_spec(args, dispersion):
                         controllers=args.controllers, preset=args.preset,
                         dispersion=dispersion, disturbances=_disturbances(args),
                         t_final=args.t_final, solver=_solver(args),
-                        design_model=args.design_model)
+                        design_model=args.design_model, actuator_blocks=_actuator_blocks(args))
 
 
 def cmd_campaign(args) -> int:
@@ -467,7 +520,7 @@ def cmd_campaign(args) -> int:
 
 def _parser() -> argparse.ArgumentParser:
     from hfvctl.actuators import ACTUATOR_CASES
-    from hfvctl.controllers import CONTROLLERS, PRESETS
+    from hfvctl.controllers import PRESETS
     from hfvctl.scenarios import BACKENDS, METHODS, SolverSettings
 
     p = _Parser(prog="hfvctl", description="Hypersonic flight vehicle control (Dong et al. "
@@ -504,31 +557,48 @@ def _parser() -> argparse.ArgumentParser:
     sp.add_argument("--json", action="store_true")
     sp.set_defaults(func=cmd_stability)
 
-    def run_options(sp, t_final=200.0):
-        sp.add_argument("--preset", choices=list(PRESETS), default="tuned")
-        sp.add_argument("--t-final", type=_positive_float, default=t_final, help="horizon [s]")
-        sp.add_argument("--backend", choices=list(BACKENDS), default="fast")
-        sp.add_argument("--method", choices=list(METHODS), default=SolverSettings().method,
-                        help="integrator (CVODE-* via scikit-sundae, others solve_ivp)")
-        sp.add_argument("--rtol", type=_positive_float, default=SolverSettings().rtol,
-                        help="relative tolerance (range per method: see README)")
-        sp.add_argument("--sample-rate", type=_positive_float, default=20.0,
+    def run_options(sp, defaults=True):
+        # simulate leaves them unset, so that only the flags given override --scenario
+        d = (lambda v: v) if defaults else (lambda v: None)
+        sp.add_argument("--preset", choices=list(PRESETS), default=d("tuned"))
+        sp.add_argument("--t-final", type=_positive_float, default=d(200.0), help="horizon [s]")
+        sp.add_argument("--backend", choices=list(BACKENDS), default="fast",
+                        help="fast (AATC / CATC only; others run on interconnect)")
+        sp.add_argument("--method", choices=list(METHODS), default=None,
+                        help=f"integrator, default {SolverSettings().method} (CVODE-* via "
+                             "scikit-sundae, others solve_ivp)")
+        sp.add_argument("--rtol", type=_positive_float, default=None,
+                        help=f"relative tolerance, default {SolverSettings().rtol:g} "
+                             "(range per method: see README)")
+        sp.add_argument("--sample-rate", type=_positive_float, default=d(20.0),
                         help="output samples per second [Hz]")
+        sp.add_argument("--actuator-phi", metavar="MODULE:FUNCTION",
+                        help="a Phi actuator of your own: f('Phi') -> system")
+        sp.add_argument("--actuator-de", metavar="MODULE:FUNCTION",
+                        help="a delta_e actuator of your own: f('delta_e') -> system")
         sp.add_argument("--params", help="parameter file (.toml or .json)")
         sp.add_argument("--no-figures", action="store_true")
         sp.add_argument("--out", required=True, help="output directory")
 
     sp = sub.add_parser("simulate", help="one closed-loop run")
-    sp.add_argument("--case", choices=list(ACTUATOR_CASES), default="ideal")
-    sp.add_argument("--controller", choices=list(CONTROLLERS), default="aatc")
-    run_options(sp)
+    sp.add_argument("--scenario", metavar="FILE", help="a scenario file (scenario.toml); the "
+                    "flags given override it")
+    sp.add_argument("--case", choices=list(ACTUATOR_CASES), default=None,
+                    help="actuators (default ideal)")
+    sp.add_argument("--controller", default=None, metavar="aatc|catc|lqr|MODULE:FUNCTION",
+                    help="default aatc; MODULE:FUNCTION is a block or factory of your own")
+    for flag, what in (("--V-c", "speed command [ft/s]"), ("--h-c", "altitude command [ft]"),
+                       ("--V0", "initial trim speed [ft/s]"),
+                       ("--h0", "initial trim altitude [ft]")):
+        sp.add_argument(flag, type=_finite_float, default=None, help=what)
+    run_options(sp, defaults=False)
     sp.add_argument("--design-params", metavar="FILE|nominal",
                     help="the controller's design model (default: the vehicle's --params)")
     sp.add_argument("--actuator-params", metavar="FILE",
                     help="TOML {signal: {field: value}} for dead-zone / Bouc-Wen fields")
     sp.add_argument("--disturbance", metavar="FILE", help="disturbance profiles (TOML)")
-    sp.add_argument("--seed", type=int, default=0,
-                    help="seed of noise profiles that carry none")
+    sp.add_argument("--seed", type=int, default=None,
+                    help="seed of noise profiles that carry none (default 0)")
     sp.set_defaults(func=cmd_simulate)
 
     sp = sub.add_parser("campaign", help="Monte Carlo robustness campaign")
@@ -537,7 +607,8 @@ def _parser() -> argparse.ArgumentParser:
     sp.add_argument("--n", type=int, required=True, help="number of truth samples")
     sp.add_argument("--seed", type=int, default=0, help="master seed")
     sp.add_argument("--cases", default="hysteresis", help="comma-separated actuator cases")
-    sp.add_argument("--controllers", default="aatc,catc", help="comma-separated controllers")
+    sp.add_argument("--controllers", default="aatc,catc",
+                    help="comma-separated: aatc, catc, lqr, MODULE:FUNCTION")
     sp.add_argument("--dispersion", default="10%", metavar="LEVEL|FILE",
                     help="SPEC 9 groups at a level ('10%%') or a TOML file")
     sp.add_argument("--sweep", metavar="LEVELS", help="levels in percent, e.g. 0,5,10,20")
@@ -552,6 +623,8 @@ def _parser() -> argparse.ArgumentParser:
                                  ("reproduce", cmd_reproduce, "everything the paper shows")):
         sp = sub.add_parser(name, help=helptext)
         run_options(sp)
+        sp.add_argument("--controllers", default="aatc,catc",
+                        help="comma-separated: aatc, catc, lqr, MODULE:FUNCTION")
         sp.add_argument("--jobs", type=int, default=jobs, help="parallel runs")
         sp.set_defaults(func=func)
     return p
@@ -580,6 +653,9 @@ def main(argv: list[str] | None = None) -> int:
         except (ValueError, FileNotFoundError, OSError) as exc:
             print(f"hfvctl: error: {exc}", file=sys.stderr)
             return EXIT_BAD_INPUT
+        except KeyboardInterrupt:  # worker processes are stopped by the runners
+            print("hfvctl: interrupted", file=sys.stderr)
+            return EXIT_INTERRUPTED
 
 
 if __name__ == "__main__":

@@ -29,12 +29,14 @@ from hfvctl.controllers import (
     get_preset,
     resolve_controller,
 )
+from hfvctl.model import STATE_NAMES
 from hfvctl.params import HFVParams
 from hfvctl.plant import DISTURBANCE_NAMES, PLANT_OUTPUTS, hfv_plant
 from hfvctl.reference import FilterParams, reference_filter
 
 __all__ = ["ClosedLoopSpec", "build_closed_loop", "EXTERNAL_INPUTS", "CLOSED_LOOP_OUTPUTS",
-           "OUTPUT_UNITS"]
+           "OUTPUT_UNITS", "BUILTIN_CONTROLLERS", "CONTROLLER_SIGNALS", "tracking_errors",
+           "resolve_block", "is_custom_controller"]
 
 #: External inputs of the closed loop: commands and plant disturbances.
 EXTERNAL_INPUTS = ("V_c", "h_c") + DISTURBANCE_NAMES
@@ -45,6 +47,84 @@ CLOSED_LOOP_OUTPUTS = (PLANT_OUTPUTS + _REFERENCE_OUTPUTS + CONTROLLER_OUTPUTS
 
 _SIGNALS = ("Phi", "delta_e")
 
+#: Controllers hfvctl provides: the paper's law, its comparator, and an LQR baseline.
+BUILTIN_CONTROLLERS = CONTROLLERS + ("lqr",)
+#: Signals a controller block of your own may read (by input name).
+CONTROLLER_SIGNALS = PLANT_OUTPUTS[:9] + ("alpha",) + _REFERENCE_OUTPUTS + ("V_c", "h_c")
+#: Outputs every controller block must have.
+REQUIRED_CONTROLLER_OUTPUTS = ("Phi_cmd", "delta_e_cmd")
+#: Outputs of a custom-controller closed loop besides the plant's, references and actuators'.
+_CUSTOM_OUTPUTS = ("Phi_cmd", "delta_e_cmd", "e_V", "e_h")
+
+
+def is_custom_controller(controller) -> bool:
+    """True unless ``controller`` is ``aatc`` or ``catc`` (the law the fused path compiles)."""
+    return not (isinstance(controller, str) and controller in CONTROLLERS)
+
+
+def tracking_errors(name: str = "tracking_errors") -> ct.NonlinearIOSystem:
+    """Static block: ``e_V = V − V_ref``, ``e_h = h − h_ref`` (SPEC 5.1), for any controller.
+
+    Examples
+    --------
+    >>> from hfvctl.closedloop import tracking_errors
+    >>> [float(v) for v in tracking_errors().output(0.0, [], [7701.0, 7700.0, 85000.0, 85002.0])]
+    [1.0, -2.0]
+    """
+    def outfcn(t, x, u, _p):
+        return np.array([u[0] - u[1], u[2] - u[3]])
+
+    return ct.nlsys(None, outfcn, name=name, inputs=["V", "V_ref", "h", "h_ref"],
+                    outputs=["e_V", "e_h"])
+
+
+def _import(target: str):
+    import importlib
+
+    module, sep, attr = target.partition(":")
+    if not sep or not module or not attr:
+        raise ValueError(f"a block of your own is named MODULE:FUNCTION, got {target!r}")
+    try:
+        mod = importlib.import_module(module)
+    except Exception as exc:  # ImportError, or the module raising on import
+        raise ValueError(f"cannot import {module!r} for {target!r}: {exc}") from None
+    try:
+        return getattr(mod, attr)
+    except AttributeError:
+        raise ValueError(f"module {module!r} has no {attr!r} (from {target!r})") from None
+
+
+def resolve_block(block, args: tuple, what: str, inputs: tuple[str, ...],
+                  outputs: tuple[str, ...]) -> ct.InputOutputSystem:
+    """A python-control system from a system, a factory ``f(*args)`` or ``"MODULE:FUNCTION"``.
+
+    Checks that the system's inputs are among ``inputs`` and that its outputs
+    include ``outputs``; raises ``ValueError`` naming what is wrong.
+    """
+    label = block if isinstance(block, str) else getattr(block, "__name__", type(block).__name__)
+    obj = _import(block) if isinstance(block, str) else block
+    if not isinstance(obj, ct.InputOutputSystem):
+        if not callable(obj):
+            raise ValueError(f"{what} {label!r} is neither a python-control system nor a "
+                             "factory that returns one")
+        try:
+            obj = obj(*args)
+        except Exception as exc:
+            raise ValueError(f"{what} factory {label!r} raised {type(exc).__name__}: "
+                             f"{exc}") from None
+        if not isinstance(obj, ct.InputOutputSystem):
+            raise ValueError(f"{what} factory {label!r} returned {type(obj).__name__}, not a "
+                             "python-control system")
+    unknown = [n for n in obj.input_labels if n not in inputs]
+    if unknown:
+        raise ValueError(f"{what} {label!r} has unknown input(s) {unknown}; it may read "
+                         f"{list(inputs)}")
+    missing = [n for n in outputs if n not in obj.output_labels]
+    if missing:
+        raise ValueError(f"{what} {label!r} lacks output(s) {missing} (it has "
+                         f"{list(obj.output_labels)})")
+    return obj
+
 
 @dataclass(frozen=True)
 class ClosedLoopSpec:
@@ -52,8 +132,14 @@ class ClosedLoopSpec:
 
     Attributes
     ----------
-    controller : str
-        ``aatc`` or ``catc``.
+    controller : str or system or callable
+        ``aatc``, ``catc`` (the paper's law, :mod:`hfvctl.controllers`),
+        ``lqr`` (:mod:`hfvctl.lqr`), or a block of your own: a python-control
+        system, a factory ``f(design_params, design_trim) -> system``, or
+        ``"MODULE:FUNCTION"`` naming either. Its inputs may be any of
+        :data:`CONTROLLER_SIGNALS`, its outputs must include ``Phi_cmd`` and
+        ``delta_e_cmd``; its states start at zero. The loop computes
+        ``e_V``, ``e_h`` itself (:func:`tracking_errors`).
     actuators : str
         ``ideal``, ``deadzone`` (Case 1) or ``hysteresis`` (Case 2).
     preset : str
@@ -78,6 +164,11 @@ class ClosedLoopSpec:
         ``{signal: {field: value}}`` replacing dead-zone / Bouc–Wen fields of
         the case's actuators (a dispersed sample, SPEC 9); unknown to the
         controller by design.
+    actuator_blocks : dict, optional
+        ``{signal: block}`` replacing the case's actuator for ``Phi`` or
+        ``delta_e``: a system, a factory ``f(signal) -> system`` or
+        ``"MODULE:FUNCTION"``, with input ``<signal>_cmd`` and output
+        ``<signal>``; its states start at the first command.
     """
 
     controller: str = "aatc"
@@ -92,16 +183,25 @@ class ClosedLoopSpec:
     servo_tau: float = 0.03
     design_params: HFVParams | None = None
     actuator_overrides: dict[str, dict[str, float]] | None = field(default=None, compare=False)
+    actuator_blocks: dict[str, object] | None = field(default=None, compare=False)
 
     def __post_init__(self) -> None:
-        if self.controller not in CONTROLLERS:
-            raise ValueError(f"unknown controller {self.controller!r}; expected one of "
-                             f"{CONTROLLERS}")
+        c = self.controller
+        if isinstance(c, str) and c not in BUILTIN_CONTROLLERS and ":" not in c:
+            raise ValueError(f"unknown controller {c!r}; expected one of {BUILTIN_CONTROLLERS} "
+                             "or MODULE:FUNCTION")
+        if not (isinstance(c, (str, ct.InputOutputSystem)) or callable(c)):
+            raise ValueError(f"controller must be a name, a python-control system or a "
+                             f"factory, got {type(c).__name__}")
+        unknown = set(self.actuator_blocks or {}) - set(_SIGNALS)
+        if unknown:
+            raise ValueError(f"actuator_blocks for unknown signal(s) {sorted(unknown)}; "
+                             f"expected {_SIGNALS}")
         if self.actuators not in ACTUATOR_CASES:
             raise ValueError(f"unknown actuator case {self.actuators!r}; expected one of "
                              f"{ACTUATOR_CASES}")
         if self.design is None:
-            get_preset(self.preset, self.controller)  # validates the preset name
+            get_preset(self.preset)  # validates the preset name
         for name in ("V0", "h0"):
             v = getattr(self, name)
             if not math.isfinite(v):
@@ -131,10 +231,63 @@ class ClosedLoopSpec:
         return trim_cruise(self.V0, self.h0, self.design_params)
 
     @property
+    def custom(self) -> bool:
+        """True if the loop has a controller or actuator block that the fused path cannot compile
+        (anything but AATC / CATC with the case's actuators): it runs on the interconnect
+        backend."""
+        return is_custom_controller(self.controller) or bool(self.actuator_blocks)
+
+    @property
     def controller_params(self) -> ControllerParams:
-        """The controller design in use."""
+        """The AATC / CATC design in use."""
+        if is_custom_controller(self.controller):
+            raise ValueError(f"controller {self.controller!r} is not an AATC / CATC design")
         return self.design if self.design is not None else get_preset(self.preset,
                                                                       self.controller)
+
+    @functools.cached_property
+    def controller_system(self) -> ct.InputOutputSystem:
+        """The controller block, named ``controller``."""
+        c = self.controller
+        if not is_custom_controller(c):
+            return controller_block(self.controller_params, self.controller_model,
+                                    self.design_trim)
+        if c == "lqr":
+            from hfvctl.lqr import design_lqr, lqr_controller
+
+            sys = lqr_controller(design_lqr(self.controller_model, self.design_trim))
+        else:
+            sys = resolve_block(c, (self.controller_model, self.design_trim), "controller",
+                                CONTROLLER_SIGNALS, REQUIRED_CONTROLLER_OUTPUTS)
+        # the loop computes e_V, e_h itself; a block's own ones are kept as controller_e_*
+        renamed = [f"controller_{n}" if n in ("e_V", "e_h") else n for n in sys.output_labels]
+        sys = sys.copy("controller")
+        sys.update_names(outputs=renamed)
+        return sys
+
+    @functools.cached_property
+    def actuator_systems(self) -> dict[str, ct.InputOutputSystem]:
+        """The actuator block per signal (the case's, or ``actuator_blocks``)."""
+        out = {}
+        for s_ in _SIGNALS:
+            block = (self.actuator_blocks or {}).get(s_)
+            if block is None:
+                out[s_] = self.actuator_specs[s_].block(s_)
+            else:
+                sys = resolve_block(block, (s_,), f"{s_} actuator", (f"{s_}_cmd",), (s_,))
+                out[s_] = sys.copy(f"{s_}_actuator")
+        return out
+
+    @property
+    def output_labels(self) -> tuple[str, ...]:
+        """Closed-loop outputs of :meth:`build`."""
+        if not self.custom:
+            return CLOSED_LOOP_OUTPUTS
+        if is_custom_controller(self.controller):
+            extra = tuple(n for n in self.controller_system.output_labels
+                          if n not in _CUSTOM_OUTPUTS)
+            return PLANT_OUTPUTS + _REFERENCE_OUTPUTS + _CUSTOM_OUTPUTS + ("Phi", "delta_e") + extra
+        return CLOSED_LOOP_OUTPUTS
 
     @functools.cached_property
     def constants(self) -> ControllerConstants:
@@ -157,40 +310,67 @@ class ClosedLoopSpec:
         blocks = [
             reference_filter("V", self.filters),
             reference_filter("h", self.filters),
-            controller_block(self.controller_params, self.controller_model, self.design_trim),
-            *(self.actuator_specs[s].block(s) for s in _SIGNALS),
+            self.controller_system,
+            *(self.actuator_systems[s] for s in _SIGNALS),
             hfv_plant(self.params, disturbance_inputs=True),
         ]
+        if is_custom_controller(self.controller):
+            blocks.insert(3, tracking_errors())
+        outputs = list(self.output_labels)
+        # a block of your own need not read every signal the loop offers
         return ct.interconnect(blocks, inplist=list(EXTERNAL_INPUTS),
-                               inputs=list(EXTERNAL_INPUTS),
-                               outlist=list(CLOSED_LOOP_OUTPUTS),
-                               outputs=list(CLOSED_LOOP_OUTPUTS),
-                               check_unused=True, name=name)
+                               inputs=list(EXTERNAL_INPUTS), outlist=outputs, outputs=outputs,
+                               check_unused=not is_custom_controller(self.controller),
+                               name=name)
 
-    def initial_commands(self) -> tuple[float, float]:
-        """(Φ_cmd, δe_cmd) at t = 0 from the initial state (references at trim)."""
+    def initial_commands(self, commands: tuple[float, float] | None = None
+                         ) -> tuple[float, float]:
+        """(Φ_cmd, δe_cmd) at t = 0 from the initial state (references at trim).
+
+        ``commands`` are (V_c, h_c) for a block of your own that reads them
+        (default: the trim condition).
+        """
         tr = self.trim
         x = tr.states
+        if is_custom_controller(self.controller):
+            sys = self.controller_system
+            V_c, h_c = commands if commands is not None else (tr.V, tr.h)
+            signals = dict(zip(STATE_NAMES, x), alpha=tr.alpha, V_ref=x[0], V_ref_dot=0.0,
+                           h_ref=x[1], h_ref_dot=0.0, V_c=V_c, h_c=h_c)
+            y = sys.output(0.0, np.zeros(sys.nstates), [signals[n] for n in sys.input_labels])
+            labels = list(sys.output_labels)
+            return (float(y[labels.index("Phi_cmd")]), float(y[labels.index("delta_e_cmd")]))
         xc = controller_initial_state(self.controller_params)
         out, _ = controller_law(0.0, x[0], x[1], x[2], x[3], x[4], x[0], x[1], 0.0, xc,
                                 self.constants)
         return float(out[0]), float(out[1])
 
-    def block_initial_states(self) -> dict[str, np.ndarray]:
-        """Initial state of each block, keyed by block name."""
+    def block_initial_states(self, commands: tuple[float, float] | None = None
+                             ) -> dict[str, np.ndarray]:
+        """Initial state of each block, keyed by block name.
+
+        A controller of your own starts at zero; an actuator of your own with
+        every state at the first command.
+        """
         tr = self.trim
-        u0 = self.initial_commands()
+        u0 = self.initial_commands(commands)
+        custom_act = self.actuator_blocks or {}
         return {
             "V_filter": np.array([tr.states[0], 0.0]),
             "h_filter": np.array([tr.states[1], 0.0]),
-            "controller": controller_initial_state(self.controller_params),
-            **{f"{s}_actuator": self.actuator_specs[s].initial_state(u)
+            "controller": (np.zeros(self.controller_system.nstates)
+                           if is_custom_controller(self.controller)
+                           else controller_initial_state(self.controller_params)),
+            # an actuator of your own starts with every state at the first command (a servo
+            # at rest there), so the vehicle starts trimmed as with the built-in ones
+            **{f"{s}_actuator": (np.full(self.actuator_systems[s].nstates, u) if s in custom_act
+                                 else self.actuator_specs[s].initial_state(u))
                for s, u in zip(_SIGNALS, u0)},
             "hfv": np.array(tr.states, dtype=float),
         }
 
-    def initial_state(self, sys: ct.InterconnectedSystem, skip_unknown: bool = False
-                      ) -> np.ndarray:
+    def initial_state(self, sys: ct.InterconnectedSystem, skip_unknown: bool = False,
+                      commands: tuple[float, float] | None = None) -> np.ndarray:
         """Initial state vector of ``sys``, filled block by block and state by name.
 
         ``sys`` is the system of :meth:`build` or one joined by hand from
@@ -205,8 +385,8 @@ class ClosedLoopSpec:
         blocks = {s.name: s for s in sys.syslist}
         specs = {"V_filter": reference_filter("V", self.filters),
                  "h_filter": reference_filter("h", self.filters),
-                 **{f"{s}_actuator": self.actuator_specs[s].block(s) for s in _SIGNALS}}
-        for block, values in self.block_initial_states().items():
+                 **{f"{s}_actuator": self.actuator_systems[s] for s in _SIGNALS}}
+        for block, values in self.block_initial_states(commands).items():
             sub = blocks.get(block)
             expected = (list(specs[block].state_labels) if block in specs
                         else list(sub.state_labels) if sub is not None else None)
@@ -229,8 +409,14 @@ def build_closed_loop(controller: str = "aatc", actuators: str = "ideal",
 
     Parameters
     ----------
-    controller : str
-        ``aatc`` or ``catc``.
+    controller : str or system or callable
+        ``aatc``, ``catc`` (the paper's law, :mod:`hfvctl.controllers`),
+        ``lqr`` (:mod:`hfvctl.lqr`), or a block of your own: a python-control
+        system, a factory ``f(design_params, design_trim) -> system``, or
+        ``"MODULE:FUNCTION"`` naming either. Its inputs may be any of
+        :data:`CONTROLLER_SIGNALS`, its outputs must include ``Phi_cmd`` and
+        ``delta_e_cmd``; its states start at zero. The loop computes
+        ``e_V``, ``e_h`` itself (:func:`tracking_errors`).
     actuators : str
         ``ideal``, ``deadzone`` or ``hysteresis``.
     preset : str

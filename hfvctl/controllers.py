@@ -58,6 +58,7 @@ __all__ = [
     "get_preset",
     "gain_signs",
     "controller_constants",
+    "trim_schedule",
     "ControllerConstants",
     "controller_law",
     "controller_block",
@@ -101,6 +102,11 @@ class StageGains:
     """Lower bound on this stage's ι(t) [-], ≥ 0."""
     Nhat0: float = 0.0
     """Initial adaptive estimate N̂(0) (not given by the paper) [-], ≥ 0."""
+    ki: float = 0.0
+    """Linear integral gain k_i: the stage output gets −n k_i I, I = ∫ê dt
+    [output unit per (error/E)·s], ≥ 0. It reuses the stage's integral state
+    (the one the −n c ê|I| term already uses), so it adds no state. 0 (the
+    default, every published preset): the paper's law, unchanged."""
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
@@ -112,7 +118,7 @@ class StageGains:
                              f"model, not from k), got {self.k}")
         if self.error_scale <= 0:
             raise ValueError(f"StageGains.error_scale must be positive, got {self.error_scale}")
-        for name in ("varsigma", "r", "c", "iota_floor", "Nhat0"):
+        for name in ("varsigma", "r", "c", "iota_floor", "Nhat0", "ki"):
             if getattr(self, name) < 0:
                 raise ValueError(f"StageGains.{name} must be >= 0, got {getattr(self, name)}")
 
@@ -142,6 +148,27 @@ class ControllerParams:
     """Constant ι of the ``constant`` law [-]."""
     name: str = "custom"
     """Label of this design (the preset name for presets)."""
+    feedforward_schedule: str = "initial"
+    """Where the trim feed-forward (``feedforward=True``) is taken.
+    ``initial`` (default): the design model's trim Φ*, δe*, α* at the initial
+    condition (V0, h0), constant (SPEC 5.3, change 2). ``reference``: the
+    design model's trim at the current reference, Φ*(V_ref, h_ref) etc., as
+    the quadratic in d_V = V_ref − V0, d_h = h_ref − h0
+
+        y*(V_ref, h_ref) = y*(V0, h0) + a1 d_V + a2 d_h + a3 d_V² + a4 d_V d_h + a5 d_h²
+
+    least-squares fitted (through the exact value at (V0, h0), so the run
+    starts at the same command) to ``trim_cruise`` on a 5 × 5 grid over
+    V0 ± ``schedule_span[0]``, h0 ± ``schedule_span[1]`` (γ = 0). The
+    coefficients are floats of :class:`ControllerConstants`."""
+    schedule_span: tuple = (500.0, 2000.0)
+    """Half-widths (ΔV [ft/s], Δh [ft]) of the trim grid of the ``reference``
+    feed-forward schedule, > 0."""
+    flight_path_feedforward: bool = False
+    """``True``: the γ stage's virtual control adds the commanded flight-path
+    angle, χ_θ = α_ff + χ_γ + u_γ(γ − χ_γ), since θ = α + γ (kinematics), so
+    the γ stage only has to supply the angle-of-attack correction. ``False``
+    (default): χ_θ = α_ff + u_γ (the paper's Eq. 28 with SPEC 5.3's α*)."""
 
     def __post_init__(self) -> None:
         for s in STAGES:
@@ -157,6 +184,17 @@ class ControllerParams:
             v = getattr(self, n)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ValueError(f"ControllerParams.{n} must be positive and finite, got {v!r}")
+        if self.feedforward_schedule not in ("initial", "reference"):
+            raise ValueError(f"unknown feedforward_schedule {self.feedforward_schedule!r}; "
+                             "expected 'initial' or 'reference'")
+        span = tuple(self.schedule_span)
+        if len(span) != 2 or not all(isinstance(v, (int, float)) and math.isfinite(v) and v > 0
+                                     for v in span):
+            raise ValueError(f"ControllerParams.schedule_span must be two positive numbers "
+                             f"(ΔV ft/s, Δh ft), got {self.schedule_span!r}")
+        object.__setattr__(self, "schedule_span", tuple(float(v) for v in span))
+        if not isinstance(self.flight_path_feedforward, bool):
+            raise ValueError("ControllerParams.flight_path_feedforward must be a bool")
 
     def stage(self, name: str) -> StageGains:
         """Gains of stage ``name``."""
@@ -281,14 +319,44 @@ class ControllerConstants(NamedTuple):
     Phi_ff: float
     delta_e_ff: float
     alpha_ff: float
+    ki: tuple = (0.0, 0.0, 0.0, 0.0, 0.0)
+    """Linear integral gain of each stage."""
+    ff_scheduled: float = 0.0
+    """1: the feed-forward follows the trim schedule in (V_ref, h_ref)."""
+    ff_V0: float = 0.0
+    """Centre of the schedule [ft/s]."""
+    ff_h0: float = 0.0
+    """Centre of the schedule [ft]."""
+    Phi_coef: tuple = (0.0, 0.0, 0.0, 0.0, 0.0)
+    """Schedule coefficients (d_V, d_h, d_V², d_V d_h, d_h²) of Φ*."""
+    delta_e_coef: tuple = (0.0, 0.0, 0.0, 0.0, 0.0)
+    """Same, δe*."""
+    alpha_coef: tuple = (0.0, 0.0, 0.0, 0.0, 0.0)
+    """Same, α*."""
+    flight_path_ff: float = 0.0
+    """1: χ_θ adds χ_γ."""
+
+
+_ZERO5 = (0.0, 0.0, 0.0, 0.0, 0.0)
 
 
 def controller_constants(params: ControllerParams, signs: GainSigns,
-                         feedforward: tuple[float, float, float] = (0.0, 0.0, 0.0)
-                         ) -> ControllerConstants:
-    """Pack a design with its gain signs and (Φ*, δe*, α*) feed-forward."""
+                         feedforward: tuple[float, float, float] = (0.0, 0.0, 0.0),
+                         schedule: tuple | None = None) -> ControllerConstants:
+    """Pack a design with its gain signs and (Φ*, δe*, α*) feed-forward.
+
+    ``schedule`` is ``(V0, h0, Phi_coef, delta_e_coef, alpha_coef)`` of the
+    ``reference`` feed-forward schedule (:func:`trim_schedule`); it is used
+    only when the design asks for it (``feedforward`` and
+    ``feedforward_schedule == "reference"``).
+    """
     st = [params.stage(s) for s in STAGES]
     ff = feedforward if params.feedforward else (0.0, 0.0, 0.0)
+    scheduled = params.feedforward and params.feedforward_schedule == "reference"
+    if scheduled and schedule is None:
+        raise ValueError("this design schedules its feed-forward on the reference: pass "
+                         "schedule= (see trim_schedule)")
+    V0, h0, cP, cd, ca = schedule if scheduled else (0.0, 0.0, _ZERO5, _ZERO5, _ZERO5)
     return ControllerConstants(
         k=tuple(g.k for g in st), varsigma=tuple(g.varsigma for g in st),
         r=tuple(g.r for g in st), c=tuple(g.c for g in st),
@@ -297,7 +365,53 @@ def controller_constants(params: ControllerParams, signs: GainSigns,
         rate_form=1.0 if params.altitude_form == "rate" else 0.0,
         iota_constant=1.0 if params.iota_law == "constant" else 0.0,
         iota_num=params.iota_num, iota_offset=params.iota_offset, iota0=params.iota0,
-        Phi_ff=float(ff[0]), delta_e_ff=float(ff[1]), alpha_ff=float(ff[2]))
+        Phi_ff=float(ff[0]), delta_e_ff=float(ff[1]), alpha_ff=float(ff[2]),
+        ki=tuple(float(g.ki) for g in st), ff_scheduled=1.0 if scheduled else 0.0,
+        ff_V0=float(V0), ff_h0=float(h0), Phi_coef=tuple(float(v) for v in cP),
+        delta_e_coef=tuple(float(v) for v in cd), alpha_coef=tuple(float(v) for v in ca),
+        flight_path_ff=1.0 if params.flight_path_feedforward else 0.0)
+
+
+def trim_schedule(trim, span: tuple[float, float] = (500.0, 2000.0), points: int = 5
+                  ) -> tuple:
+    """Quadratic fit of the trim (Φ*, δe*, α*) around ``trim`` in (V, h).
+
+    Trims the design model (``trim.params``) at γ = 0 on a ``points`` ×
+    ``points`` grid over V0 ± span[0], h0 ± span[1] and fits, for each of
+    Φ*, δe*, α*, the five coefficients of d_V, d_h, d_V², d_V d_h, d_h²
+    (d_V = V − V0, d_h = h − h0) by least squares, the constant being the
+    trim at (V0, h0) itself. Grid points without a trim are skipped (at least
+    six must remain).
+
+    Returns
+    -------
+    tuple
+        ``(V0, h0, Phi_coef, delta_e_coef, alpha_coef)``, floats.
+    """
+    from hfvctl.trim import NoTrimError, trim_cruise
+
+    V0, h0 = float(trim.states[0]), float(trim.states[1])
+    y0 = np.array([trim.inputs[0], trim.inputs[1], trim.alpha], dtype=float)
+    rows, ys = [], []
+    grid = np.linspace(-1.0, 1.0, points)
+    for a in grid:
+        for b in grid:
+            if a == 0.0 and b == 0.0:
+                continue
+            try:
+                tr = trim_cruise(V0 + a * span[0], h0 + b * span[1], trim.params)
+            except NoTrimError:
+                continue
+            rows.append([a, b, a * a, a * b, b * b])
+            ys.append(np.array([tr.inputs[0], tr.inputs[1], tr.alpha]) - y0)
+    if len(rows) < 6:
+        raise ValueError(f"trim schedule: only {len(rows)} grid points trim around "
+                         f"({V0:g} ft/s, {h0:g} ft); reduce schedule_span")
+    coef, *_ = np.linalg.lstsq(np.array(rows), np.array(ys), rcond=None)
+    scale = np.array([1 / span[0], 1 / span[1], 1 / span[0] ** 2, 1 / (span[0] * span[1]),
+                      1 / span[1] ** 2])
+    coef = coef * scale[:, None]
+    return (V0, h0, tuple(coef[:, 0]), tuple(coef[:, 1]), tuple(coef[:, 2]))
 
 
 def _stage(e, I, Nhat, iota, j, C):
@@ -305,7 +419,13 @@ def _stage(e, I, Nhat, iota, j, C):
     ehat = e / C.E[j]
     ne = Nhat * ehat
     robust = Nhat * ne / np.sqrt(ne * ne + iota * iota)
-    return -C.n[j] * (C.k[j] * e + C.varsigma[j] * robust + C.c[j] * ehat * np.abs(I)), ehat
+    return -C.n[j] * (C.k[j] * e + C.varsigma[j] * robust + C.c[j] * ehat * np.abs(I)
+                      + C.ki[j] * I), ehat
+
+
+def _scheduled(y0, a, dV, dh):
+    """y0 + the quadratic schedule ``a`` in (dV, dh)."""
+    return y0 + (a[0] * dV + a[1] * dh + a[2] * dV * dV + a[3] * dV * dh + a[4] * dh * dh)
 
 
 def controller_law(t, V, h, gamma, theta, Q, V_ref, h_ref, h_ref_dot, xc, C):
@@ -335,9 +455,20 @@ def controller_law(t, V, h, gamma, theta, Q, V_ref, h_ref, h_ref_dot, xc, C):
     else:
         iota = C.iota_num / (t * t + C.iota_offset)
 
+    if C.ff_scheduled:
+        dV = V_ref - C.ff_V0
+        dh = h_ref - C.ff_h0
+        Phi_ff = _scheduled(C.Phi_ff, C.Phi_coef, dV, dh)
+        delta_e_ff = _scheduled(C.delta_e_ff, C.delta_e_coef, dV, dh)
+        alpha_ff = _scheduled(C.alpha_ff, C.alpha_coef, dV, dh)
+    else:
+        Phi_ff = C.Phi_ff
+        delta_e_ff = C.delta_e_ff
+        alpha_ff = C.alpha_ff
+
     e_V = V - V_ref
     u_V, eh_V = _stage(e_V, xc[0], xc[1], np.maximum(iota, C.iota_floor[0]), 0, C)
-    Phi_cmd = C.Phi_ff + u_V
+    Phi_cmd = Phi_ff + u_V
 
     e_h = h - h_ref
     u_h, eh_h = _stage(e_h, xc[2], xc[3], np.maximum(iota, C.iota_floor[1]), 1, C)
@@ -348,14 +479,17 @@ def controller_law(t, V, h, gamma, theta, Q, V_ref, h_ref, h_ref_dot, xc, C):
 
     e_gamma = gamma - chi_gamma
     u_g, eh_g = _stage(e_gamma, xc[4], xc[5], np.maximum(iota, C.iota_floor[2]), 2, C)
-    chi_theta = C.alpha_ff + u_g
+    if C.flight_path_ff:
+        chi_theta = alpha_ff + chi_gamma + u_g
+    else:
+        chi_theta = alpha_ff + u_g
 
     e_theta = theta - chi_theta
     chi_Q, eh_t = _stage(e_theta, xc[6], xc[7], np.maximum(iota, C.iota_floor[3]), 3, C)
 
     e_Q = Q - chi_Q
     u_Q, eh_Q = _stage(e_Q, xc[8], xc[9], np.maximum(iota, C.iota_floor[4]), 4, C)
-    delta_e_cmd = C.delta_e_ff + u_Q
+    delta_e_cmd = delta_e_ff + u_Q
 
     outputs = (Phi_cmd, delta_e_cmd, e_V, e_h, e_gamma, e_theta, e_Q,
                chi_gamma, chi_theta, chi_Q, xc[1], xc[3], xc[5], xc[7], xc[9])
@@ -376,8 +510,11 @@ def resolve_controller(params: ControllerParams, plant_params: HFVParams | None 
 
         trim = trim_cruise(7700.0, 85000.0, plant_params)
     signs = gain_signs(trim)
+    schedule = None
+    if params.feedforward and params.feedforward_schedule == "reference":
+        schedule = trim_schedule(trim, params.schedule_span)
     return controller_constants(params, signs,
-                                (trim.inputs[0], trim.inputs[1], trim.alpha))
+                                (trim.inputs[0], trim.inputs[1], trim.alpha), schedule)
 
 
 def controller_block(params: ControllerParams, plant_params: HFVParams | None = None,

@@ -159,40 +159,38 @@ def _compiled():
     if not _COMPILED:
         import numba
 
-        from hfvctl import actuators, controllers, model
+        from hfvctl import model
 
         jit = numba.njit(cache=True, fastmath=False)
-        # compile the building blocks first so the callers bind the compiled ones
-        exp_c = jit(_scalar_exp)
-        deps = {
-            "air_density": jit(_rebind(model.air_density, dict(model.air_density.__globals__,
-                                                                _exp=exp_c))),
-        }
-        g = dict(model.forces.__globals__, **deps)
-        forces_c = jit(_rebind(model.forces, g))
-        g = dict(model.plant_derivatives.__globals__, forces=forces_c)
-        plant_c = jit(_rebind(model.plant_derivatives, g))
-        g = dict(controllers._stage.__globals__)
-        stage_c = jit(_rebind(controllers._stage, g))
-        law_c = jit(_rebind(controllers.controller_law,
-                            dict(controllers.controller_law.__globals__, _stage=stage_c)))
-        dz_c = jit(actuators.deadzone)
-        bwo_c = jit(actuators.bouc_wen_output)
-        bwe_c = jit(actuators.bouc_wen_ell_rate)
-        bwr_c = jit(_rebind(actuators.bouc_wen_rates, dict(
-            actuators.bouc_wen_rates.__globals__, bouc_wen_ell_rate=bwe_c)))
-        act_c = jit(_rebind(_actuator_output, dict(_actuator_output.__globals__,
-                                                   bouc_wen_output=bwo_c, deadzone=dz_c)))
-        rhs_c = jit(_rebind(_fused_rhs, dict(
-            _fused_rhs.__globals__, controller_law=law_c, _actuator_output=act_c,
-            bouc_wen_rates=bwr_c, plant_derivatives=plant_c)))
-        jac_c = jit(_rebind(_fd_jacobian, dict(_fd_jacobian.__globals__, _fused_rhs=rhs_c)))
-        _COMPILED.update(rhs=rhs_c, jac=jac_c, margin=jit(smallest_margin))
+        # scalar exp from libm, as numba's own: keeps the two backends bit-identical
+        cache: dict = {model._exp: jit(_scalar_exp)}
+        rhs_c = _jit_tree(_fused_rhs, jit, cache)
+        jac_c = _jit_tree(_fd_jacobian, jit, cache)
+        _COMPILED.update(rhs=rhs_c, jac=jac_c, margin=_jit_tree(smallest_margin, jit, cache))
     return _COMPILED["rhs"], _COMPILED["jac"]
 
 
 def _scalar_exp(x):
     return math.exp(x)
+
+
+def _jit_tree(func, jit, cache: dict):
+    """``func`` compiled, with every hfvctl function it calls compiled first and bound in.
+
+    The pure functions of :mod:`hfvctl.model`, :mod:`hfvctl.controllers` and
+    :mod:`hfvctl.actuators` stay plain Python (the numpy engine and the
+    python-control blocks call them); only this path binds compiled copies.
+    """
+    import types
+
+    if func not in cache:
+        g = dict(func.__globals__)
+        for name in func.__code__.co_names:
+            obj = g.get(name)
+            if isinstance(obj, types.FunctionType) and obj.__module__.startswith("hfvctl"):
+                g[name] = _jit_tree(obj, jit, cache)
+        cache[func] = jit(_rebind(func, g))
+    return cache[func]
 
 
 def _entry_point(dispatcher, *args):

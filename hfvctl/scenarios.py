@@ -32,11 +32,13 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
+import control as ct
 import numpy as np
 
 from hfvctl.actuators import ACTUATOR_CASES
-from hfvctl.closedloop import ClosedLoopSpec
-from hfvctl.controllers import CONTROLLERS, PRESETS, ControllerParams
+from hfvctl.closedloop import BUILTIN_CONTROLLERS, ClosedLoopSpec
+from hfvctl.controllers import CONTROLLERS as PRESET_CONTROLLERS
+from hfvctl.controllers import PRESETS, ControllerParams
 from hfvctl.disturbances import Disturbances
 from hfvctl.envelope import Envelope
 from hfvctl.integrate import (
@@ -74,8 +76,13 @@ class Scenario:
     ----------
     case : str
         Actuators: ``ideal``, ``deadzone`` (Case 1) or ``hysteresis`` (Case 2).
-    controller : str
-        ``aatc`` or ``catc`` (SPEC 5.2: same law, constant ι = 0.1, c = 0).
+    controller : str or system or callable
+        ``aatc``, ``catc`` (SPEC 5.2: same law, constant ι = 0.1, c = 0),
+        ``lqr`` (:mod:`hfvctl.lqr`), or a block of your own
+        (:class:`~hfvctl.closedloop.ClosedLoopSpec`): a python-control system,
+        a factory ``f(design_params, design_trim)``, or ``"MODULE:FUNCTION"``
+        (the form that crosses process boundaries and scenario files). Runs
+        with anything but AATC / CATC use the interconnect backend.
     preset : str
         ``paper``, ``tuned`` or ``tuned_floor``.
     t_final : float
@@ -110,6 +117,9 @@ class Scenario:
         to the constants ``d_V``, ``d_gamma``, ``d_Q``.
     seed : int
         Seed of the noise profiles that carry no seed of their own.
+    actuator_blocks : dict, optional
+        ``{"Phi" | "delta_e": block}``: actuators of your own (system, factory
+        ``f(signal)`` or ``"MODULE:FUNCTION"``) in place of the case's.
     """
 
     case: str = "ideal"
@@ -133,13 +143,15 @@ class Scenario:
     actuator_overrides: dict[str, dict[str, float]] | None = field(default=None, compare=False)
     disturbances: Disturbances | None = None
     seed: int = 0
+    actuator_blocks: dict[str, object] | None = field(default=None, compare=False)
 
     def __post_init__(self) -> None:
         if self.case not in ACTUATOR_CASES:
             raise ValueError(f"unknown case {self.case!r}; expected one of {ACTUATOR_CASES}")
-        if self.controller not in CONTROLLERS:
-            raise ValueError(f"unknown controller {self.controller!r}; expected one of "
-                             f"{CONTROLLERS}")
+        c = self.controller
+        if isinstance(c, str) and c not in BUILTIN_CONTROLLERS and ":" not in c:
+            raise ValueError(f"unknown controller {c!r}; expected one of {BUILTIN_CONTROLLERS} "
+                             "or MODULE:FUNCTION")
         if self.design is None and self.preset not in PRESETS:
             raise ValueError(f"unknown preset {self.preset!r}; expected one of "
                              f"{tuple(PRESETS)}")
@@ -194,7 +206,8 @@ class Scenario:
         return ClosedLoopSpec(self.controller, self.case, self.preset, self.params, self.design,
                               self.V0, self.h0, servo_tau=self.servo_tau,
                               design_params=self.design_params,
-                              actuator_overrides=self.actuator_overrides)
+                              actuator_overrides=self.actuator_overrides,
+                              actuator_blocks=self.actuator_blocks)
 
     def replace(self, **changes) -> Scenario:
         """Copy with fields changed."""
@@ -202,7 +215,10 @@ class Scenario:
 
     def label(self) -> str:
         """Short label, e.g. ``hysteresis/aatc/tuned``."""
-        return f"{self.case}/{self.controller}/{self.preset if self.design is None else 'custom'}"
+        c = self.controller if isinstance(self.controller, str) else "custom"
+        if c not in PRESET_CONTROLLERS:  # presets are AATC / CATC designs
+            return f"{self.case}/{c}"
+        return f"{self.case}/{c}/{self.preset if self.design is None else 'custom'}"
 
 
 class SimulationDiverged(RuntimeError):
@@ -249,6 +265,44 @@ class SimulationResult:
         """True if the run reached its horizon."""
         return self.status == "ok"
 
+    def inputs(self) -> np.ndarray:
+        """External inputs (``V_c, h_c, d_V, d_gamma, d_Q``) on the output grid ``t``."""
+        T, U = self.scenario.input_grid()
+        return np.array([np.interp(self.t, T, u) for u in U]).reshape(len(U), self.t.size)
+
+    def to_timeresponse(self) -> ct.TimeResponseData:
+        """The run as python-control's :class:`control.TimeResponseData`.
+
+        Named outputs, states and inputs, so :func:`control.time_response_plot`
+        and ``.to_pandas()`` work on it.
+
+        Examples
+        --------
+        >>> from hfvctl.scenarios import Scenario, run
+        >>> resp = run(Scenario(t_final=1.0)).to_timeresponse()
+        >>> resp.output_labels[:2], resp.input_labels[:2]
+        (['V', 'h'], ['V_c', 'h_c'])
+        """
+        from hfvctl.closedloop import EXTERNAL_INPUTS
+
+        return ct.TimeResponseData(
+            self.t, self.outputs, self.states, self.inputs(),
+            output_labels=list(self.output_labels), state_labels=list(self.state_labels),
+            input_labels=list(EXTERNAL_INPUTS), title=self.scenario.label(),
+            sysname="closed_loop", success=self.ok, message=self.message)
+
+    def to_pandas(self):
+        """A :class:`pandas.DataFrame`: column ``time``, then inputs, outputs and states.
+
+        Needs pandas (``pip install "hfvctl[pandas]"``).
+        """
+        try:
+            import pandas  # noqa: F401
+        except ImportError:
+            raise ImportError("SimulationResult.to_pandas needs pandas: pip install "
+                              '"hfvctl[pandas]"') from None
+        return self.to_timeresponse().to_pandas()
+
     def raise_if_diverged(self) -> SimulationResult:
         """Raise :class:`SimulationDiverged` unless the run finished."""
         if not self.ok:
@@ -280,7 +334,7 @@ def _interconnect_problem(spec: ClosedLoopSpec, T_in: np.ndarray, U: np.ndarray,
         return y
 
     problem = OdeProblem(rhs=rhs, jac=fd_jacobian(rhs), margin=envelope.margin_function(labels))
-    return problem, sys, labels, outputs, tuple(sys.output_labels), {}
+    return problem, sys, labels, outputs, tuple(sys.output_labels), {"engine": "python-control"}
 
 
 def _fused_problem(spec: ClosedLoopSpec, T_in: np.ndarray, U: np.ndarray, envelope: Envelope,
@@ -333,13 +387,15 @@ def run(scenario: Scenario, backend: str = "fast",
     except NoTrimError as exc:  # a dispersed vehicle that cannot fly here: a result, not a crash
         return _no_trim(scenario, backend, str(exc), start)
     T_in, U = scenario.input_grid()
+    if spec.custom:  # the fused path compiles AATC / CATC and the case's actuators only
+        backend = "interconnect"
     if backend == "interconnect":
         problem, sys, labels, outputs, out_labels, extra = _interconnect_problem(
             spec, T_in, U, scenario.envelope)
     else:
         problem, sys, labels, outputs, out_labels, extra = _fused_problem(
             spec, T_in, U, scenario.envelope, engine)
-    x0 = spec.initial_state(sys)
+    x0 = spec.initial_state(sys, commands=(scenario.V_c, scenario.h_c))
     s = scenario.solver
     integ = integrate(problem, x0, scenario.output_grid(), s, atol=s.atol_for(labels),
                       progress=progress)

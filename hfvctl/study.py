@@ -9,7 +9,6 @@ Examples
 
 from __future__ import annotations
 
-import concurrent.futures as cf
 import multiprocessing
 from collections.abc import Callable, Sequence
 
@@ -44,29 +43,46 @@ def run_many(scenarios: Sequence[Scenario], backend: str = "fast", jobs: int = 1
     """Run scenarios, ``jobs`` at a time in worker processes; results in input order.
 
     ``on_done(k, n, result)`` is called as each run finishes (progress).
+    Ctrl-C (a run that reports ``interrupted``, or the signal in this
+    process) stops the workers at once and raises ``KeyboardInterrupt``.
     """
     if int(jobs) < 1:
         raise ValueError(f"jobs must be >= 1, got {jobs!r}")
     results: list[SimulationResult | None] = [None] * len(scenarios)
     done = 0
+
+    def take(k, res):
+        nonlocal done
+        if res.status == "interrupted":
+            raise KeyboardInterrupt
+        results[k] = res
+        done += 1
+        if on_done:
+            on_done(done, len(scenarios), res)
+
     if jobs == 1 or len(scenarios) == 1:
         for k, s in enumerate(scenarios):
-            results[k] = run(s, backend=backend, engine=engine)
-            done += 1
-            if on_done:
-                on_done(done, len(scenarios), results[k])
+            take(k, run(s, backend=backend, engine=engine))
         return results
-    ctx = multiprocessing.get_context("spawn")
-    with cf.ProcessPoolExecutor(max_workers=int(jobs), mp_context=ctx) as pool:
-        futures = {pool.submit(_run_one, (s, backend, engine)): k
-                   for k, s in enumerate(scenarios)}
-        for fut in cf.as_completed(futures):
-            k = futures[fut]
-            results[k] = fut.result()
-            done += 1
-            if on_done:
-                on_done(done, len(scenarios), results[k])
+    # multiprocessing.Pool: its terminate() stops the workers on Ctrl-C, no orphans
+    pool = multiprocessing.get_context("spawn").Pool(int(jobs))
+    try:
+        items = [(s, backend, engine) for s in scenarios]
+        for k, res in pool.imap_unordered(_indexed, list(enumerate(items))):
+            take(k, res)
+    except BaseException:
+        pool.terminate()
+        raise
+    else:
+        pool.close()
+    finally:
+        pool.join()
     return results
+
+
+def _indexed(item):
+    k, args = item
+    return k, _run_one(args)
 
 
 def run_comparison(cases: Sequence[str] = ACTUATOR_CASES,
@@ -100,6 +116,7 @@ def comparison_table(metrics: dict) -> str:
     lines = [head, "-" * len(head)]
     for case, by in metrics.items():
         for k, m in by.items():
+            k = k if len(k) <= 5 else k[:4] + "…"
             eV = m.get("e_V", {}).get("at", {})
             eh = m.get("e_h", {}).get("at", {})
             ratio = None

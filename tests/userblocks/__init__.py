@@ -1,0 +1,1 @@
+"""Blocks of a user's own, imported by the tests as ``userblocks.<module>:<function>``."""
