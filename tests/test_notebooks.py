@@ -15,6 +15,7 @@ appended in memory that prints ``KEY_NUMBERS`` (and the kernel's
 """
 
 import json
+import math
 import os
 import subprocess
 import sys
@@ -26,7 +27,7 @@ import pytest
 NOTEBOOK_DIR = Path(__file__).resolve().parents[1] / "notebooks"
 NOTEBOOKS = sorted(NOTEBOOK_DIR.glob("*.ipynb"))
 EXPECTED = ("01_blocks_and_interconnect.ipynb", "02_trim_and_linearize_at_cruise.ipynb",
-            "03_aatc_vs_catc.ipynb", "04_robustness.ipynb")
+            "03_aatc_vs_catc.ipynb", "04_robustness.ipynb", "05_your_own_controller.ipynb")
 KERNEL = "python3"
 CELL_TIMEOUT = 600  # s per cell
 REL = 1e-9
@@ -215,3 +216,17 @@ def test_notebook04_key_numbers_match_cli(executed, tmp_path):
         for k in ("runs", "pct_ok", "pct_accurate_velocity", "pct_chattering"):
             assert nb[k] == cli[k], (group, k)
         assert _same(nb["p50_abs_e_V_final"], cli["abs_e_V_final"]["p50"]), group
+
+
+@pytest.mark.slow
+def test_notebook05_numbers_are_those_of_the_built_in_runs(executed):
+    key = executed("05_your_own_controller.ipynb")["key_numbers"]
+    assert key is not None, "notebook 05 defines no KEY_NUMBERS"
+    from hfvctl.scenarios import Scenario, run
+
+    # the notebook's AATC and LQR rows are the library's runs (same settings, deterministic)
+    for case in ("ideal", "hysteresis"):
+        for name in ("aatc", "lqr"):
+            r = run(Scenario(case=case, controller=name, t_final=100.0))
+            assert _same(key[f"{case}/{name}"], float(r["e_V"][-1])), (case, name)
+    assert all(math.isfinite(v) for v in key.values())
