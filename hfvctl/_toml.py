@@ -27,13 +27,13 @@ def loads(text: str, source: str = "TOML") -> dict:
         raise ValueError(f"{source}: not valid TOML: {exc}") from None
 
 
-def load(path) -> dict:
-    """Read a TOML file; a missing file is a ``FileNotFoundError`` naming it."""
+def load(path, what: str = "file") -> dict:
+    """Read a TOML file; a missing file is a ``FileNotFoundError`` naming it (as ``what``)."""
     path = Path(path)
     try:
         text = path.read_text()
     except FileNotFoundError:
-        raise FileNotFoundError(f"file not found: {path}") from None
+        raise FileNotFoundError(f"{what} not found: {str(path)!r}") from None
     return loads(text, str(path))
 
 

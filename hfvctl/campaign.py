@@ -395,21 +395,14 @@ def execute(fn: Callable, spec: CampaignSpec, tasks: Sequence, on_done: Callable
         for task in tasks:
             on_done(fn(spec, task))
         return
-    import multiprocessing
+    from hfvctl._pool import imap_unordered
 
-    # multiprocessing.Pool, not concurrent.futures: on Ctrl-C its public terminate()
-    # stops the workers at once instead of waiting for the runs in flight
-    pool = multiprocessing.get_context("spawn").Pool(workers)
+    results = imap_unordered(_call, [(fn, spec, task) for task in tasks], workers)
     try:
-        for record in pool.imap_unordered(_call, [(fn, spec, task) for task in tasks]):
+        for record in results:
             on_done(record)
-    except BaseException:
-        pool.terminate()
-        raise
-    else:
-        pool.close()
     finally:
-        pool.join()
+        results.close()  # stops the workers if on_done or Ctrl-C ended the loop early
 
 
 def _call(args):

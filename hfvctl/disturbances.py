@@ -34,16 +34,12 @@ import numbers
 import os
 from collections.abc import Mapping
 from dataclasses import dataclass, fields
-from pathlib import Path
 from typing import ClassVar
 
 import numpy as np
 from scipy.signal import butter, sosfiltfilt
 
-try:
-    import tomllib
-except ModuleNotFoundError:  # Python 3.10
-    import tomli as tomllib
+from hfvctl import _toml
 
 __all__ = [
     "Constant",
@@ -488,16 +484,7 @@ def load_disturbances(path: str | os.PathLike[str]) -> Disturbances:
     >>> load_disturbances(p).d_Q
     BandLimitedNoise(rms=0.001, cutoff=0.5, seed=7)
     """
-    path = Path(path)
-    try:
-        text = path.read_text()
-    except FileNotFoundError:
-        raise FileNotFoundError(f"disturbance file not found: {str(path)!r}") from None
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ValueError(f"{path}: not valid TOML: {exc}") from None
-    return Disturbances.from_dict(data, str(path))
+    return Disturbances.from_dict(_toml.load(path, 'disturbance file'), str(path))
 
 
 def _toml_value(value) -> str:

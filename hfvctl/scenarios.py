@@ -46,6 +46,7 @@ from hfvctl.integrate import (
     Integration,
     OdeProblem,
     SolverSettings,
+    _positive,
     fd_jacobian,
     integrate,
 )
@@ -56,16 +57,6 @@ __all__ = ["SolverSettings", "Envelope", "Scenario", "SimulationResult", "run", 
            "METHODS", "SimulationDiverged"]
 
 BACKENDS = ("interconnect", "fast")
-
-
-def _positive(owner: str, name: str, value: float) -> float:
-    try:
-        value = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{owner}.{name} must be a number, got {value!r}") from None
-    if not math.isfinite(value) or value <= 0:
-        raise ValueError(f"{owner}.{name} must be positive and finite, got {value!r}")
-    return value
 
 
 @dataclass(frozen=True)

@@ -9,9 +9,9 @@ Examples
 
 from __future__ import annotations
 
-import multiprocessing
 from collections.abc import Callable, Sequence
 
+from hfvctl._pool import imap_unordered
 from hfvctl.actuators import ACTUATOR_CASES
 from hfvctl.controllers import CONTROLLERS
 from hfvctl.metrics import compute_metrics
@@ -64,19 +64,13 @@ def run_many(scenarios: Sequence[Scenario], backend: str = "fast", jobs: int = 1
         for k, s in enumerate(scenarios):
             take(k, run(s, backend=backend, engine=engine))
         return results
-    # multiprocessing.Pool: its terminate() stops the workers on Ctrl-C, no orphans
-    pool = multiprocessing.get_context("spawn").Pool(int(jobs))
+    done_runs = imap_unordered(_indexed, enumerate((s, backend, engine) for s in scenarios),
+                               jobs)
     try:
-        items = [(s, backend, engine) for s in scenarios]
-        for k, res in pool.imap_unordered(_indexed, list(enumerate(items))):
+        for k, res in done_runs:
             take(k, res)
-    except BaseException:
-        pool.terminate()
-        raise
-    else:
-        pool.close()
     finally:
-        pool.join()
+        done_runs.close()  # stops the workers if a run was interrupted
     return results
 
 

@@ -71,10 +71,10 @@ import numbers
 import os
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 
+from hfvctl import _toml
 from hfvctl.actuators import (
     ACTUATOR_CASES,
     CASE1_DEADZONE,
@@ -84,11 +84,6 @@ from hfvctl.actuators import (
     DeadZoneParams,
 )
 from hfvctl.params import HFVParams
-
-try:
-    import tomllib
-except ModuleNotFoundError:  # Python 3.10
-    import tomli as tomllib
 
 __all__ = [
     "Dispersion",
@@ -574,16 +569,7 @@ def load_dispersion(path: str | os.PathLike[str]) -> DispersionSpec:
     >>> load_dispersion(p).get("m")
     Dispersion(field='m', distribution='normal', mode='relative', spread=0.02)
     """
-    path = Path(path)
-    try:
-        text = path.read_text()
-    except FileNotFoundError:
-        raise FileNotFoundError(f"dispersion file not found: {str(path)!r}") from None
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ValueError(f"{path}: not valid TOML: {exc}") from None
-    return dispersion_from_dict(data, str(path))
+    return dispersion_from_dict(_toml.load(path, 'dispersion file'), str(path))
 
 
 def _toml_key(name: str) -> str:
