@@ -387,8 +387,8 @@ def compute_metrics(result, sample_times=SAMPLE_TIMES, after: float = 20.0,
                "t_end": float(t[-1]) if t.size else 0.0,
                "diverged_at": result.diverged_at, "diverged_signal": result.diverged_signal,
                "backend": result.backend, "wall_time_s": result.wall_time,
-               "controller": (result.scenario.controller
-                              if isinstance(result.scenario.controller, str) else "custom"),
+               "controller": (lambda c: c if isinstance(c, str) else "custom")(
+                   getattr(result.scenario, "controller", None)),
                "solver": {"method": result.scenario.solver.method,
                           "rtol": result.scenario.solver.rtol, **result.solver_stats}}
     if t.size < 2:
@@ -402,9 +402,11 @@ def compute_metrics(result, sample_times=SAMPLE_TIMES, after: float = 20.0,
                        ("delta_e_cmd", "rad"), ("alpha", "rad")):
         x = result[name]
         m["ranges"][name] = {"min": float(np.min(x)), "max": float(np.max(x)), "unit": unit}
-    if "Nhat_V" in result.output_labels:  # AATC / CATC only; a block of your own may differ
+    try:  # AATC / CATC have adaptive estimates; a block of your own need not
         m["Nhat_final"] = {s: float(result[f"Nhat_{s}"][-1])
                            for s in ("V", "h", "gamma", "theta", "Q")}
+    except KeyError:
+        pass
     a = max(t[0], t[-1] - chatter_window)
     m["chattering"] = {"window": [float(a), float(t[-1])]}
     for name in ("delta_e_cmd", "Phi_cmd", "delta_e", "Phi"):
