@@ -92,7 +92,7 @@ def test_paper_preset_diverges_and_says_so(backend):
     ("t_final", 0.0, "t_final"), ("t_final", -5.0, "t_final"),
     ("t_final", math.nan, "t_final"), ("V_c", math.nan, "V_c"),
     ("h_c", math.inf, "h_c"), ("case", "gusty", "'gusty'"),
-    ("controller", "lqr", "'lqr'"), ("preset", "best", "'best'"),
+    ("controller", "pid", "'pid'"), ("preset", "best", "'best'"),
     ("sample_rate", 0.0, "sample_rate"), ("d_Q", math.nan, "d_Q"),
 ])
 def test_invalid_scenario_fields(field, value, match):
