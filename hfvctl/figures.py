@@ -217,6 +217,8 @@ def plot_error_band(ax, records: list[dict], case: str, signal: str,
         if band is None:
             continue
         t, p5, p50, p95 = band
+        keep = t >= 1.0  # every error starts at exactly zero: keep the log axis readable
+        t, p5, p50, p95 = t[keep], p5[keep], p50[keep], p95[keep]
         style = CONTROLLER_STYLE.get(k, dict(label=k.upper()))
         ax.fill_between(t, np.maximum(p5, 1e-12), np.maximum(p95, 1e-12), alpha=0.25,
                         color=style.get("color"))
