@@ -540,24 +540,24 @@ def summarize(rows: list[dict]) -> dict:
 
 def summary_table(summary: dict) -> str:
     """The summary as a printable table."""
-    def f(v):
-        return "-" if v is None else f"{v:.3g}"
+    def q(x):
+        return " / ".join("-" if x[p] is None else f"{x[p]:.3g}" for p in ("p5", "p50", "p95"))
 
-    head = (f"{'case/controller':<22}{'runs':>5}{'ok%':>6}{'div%':>6}{'notrim%':>8}"
-            f"{'accur%':>7}{'chat%':>6}  {'|e_V(T)| p5/p50/p95':<27}"
-            f"{'|e_h(T)| p5/p50/p95':<24}{'max|e_h|>20s p5/p50/p95'}")
+    cols = ("|e_V(T)| p5/p50/p95", "|e_h(T)| p5/p50/p95", "max|e_h|>20s p5/p50/p95")
+    rows = [(key, s, [q(s[k]) for k in ("abs_e_V_final", "abs_e_h_final",
+                                        "max_abs_e_h_after_20s")])
+            for key, s in summary.items()]
+    widths = [max([len(c)] + [len(r[2][i]) for r in rows]) for i, c in enumerate(cols)]
+    name_w = max([15] + [len(k) for k in summary])
+    head = (f"{'case/controller':<{name_w}}  {'runs':>5}{'ok%':>6}{'div%':>6}{'notrim%':>8}"
+            f"{'accur%':>7}{'chat%':>6}  " + "  ".join(f"{c:<{w}}" for c, w in zip(cols, widths)))
     lines = [head]
-    for key, s in summary.items():
-        q = [s[k] for k in ("abs_e_V_final", "abs_e_h_final", "max_abs_e_h_after_20s")]
-        lines.append(f"{key:<22}{s['runs']:>5}{s['pct_ok']:>6.0f}{s['pct_diverged']:>6.0f}"
+    for key, s, qs in rows:
+        lines.append(f"{key:<{name_w}}  {s['runs']:>5}{s['pct_ok']:>6.0f}{s['pct_diverged']:>6.0f}"
                      f"{s['pct_no_trim']:>8.0f}{s['pct_accurate_velocity']:>7.0f}"
                      f"{s['pct_chattering']:>6.0f}  "
-                     + "".join(f"{'/'.join(f(x[p]) for p in ('p5', 'p50', 'p95')):<27}"
-                               if i == 0 else
-                               f"{'/'.join(f(x[p]) for p in ('p5', 'p50', 'p95')):<24}"
-                               if i == 1 else '/'.join(f(x[p]) for p in ('p5', 'p50', 'p95'))
-                               for i, x in enumerate(q)))
-    return "\n".join(lines)
+                     + "  ".join(f"{x:<{w}}" for x, w in zip(qs, widths)).rstrip())
+    return "\n".join(line.rstrip() for line in lines)
 
 
 def burst_correlations(rows: list[dict], controller: str = "aatc", top: int = 8
