@@ -171,12 +171,22 @@ def cmd_figure(args) -> int:
 
 
 def cmd_stability(args) -> int:
-    from hfvctl.stability import local_stability
+    from hfvctl.stability import integral_stability, local_stability, loop_margins
 
     ls = local_stability(args.preset, _params(args))
+    full = integral_stability(args.preset, _params(args), servo_tau=0.03)
+    margins = {}
+    for loop in ("delta_e", "Phi", "h"):
+        try:
+            margins[loop] = loop_margins(args.preset, loop, _params(args), servo_tau=0.03)
+        except ValueError:  # the paper's altitude form has no ḣ_cmd to break at
+            continue
     if args.json:
         sys.stdout.write(_dumps({"preset": ls.preset, "stable": ls.stable,
-                                 "eigenvalues": ls.as_rows()}))
+                                 "eigenvalues": ls.as_rows(),
+                                 "with_integrals_and_servo": {"stable": full.stable,
+                                                              "eigenvalues": full.as_rows()},
+                                 "margins": {k: m.as_dict() for k, m in margins.items()}}))
         return 0
     print(f"Proportional part of preset '{ls.preset}' (N̂ = 0, c = 0) closed around the plant "
           "at the 7700 ft/s, 85000 ft trim:")
@@ -189,6 +199,15 @@ def cmd_stability(args) -> int:
         print(f"UNSTABLE: {len(ls.unstable)} eigenvalue(s) in the right half plane; "
               f"the fastest grows e-fold every {1.0 / fastest:.3g} s" if fastest > 0 else
               f"UNSTABLE: {len(ls.unstable)} eigenvalue(s) on the imaginary axis")
+    print(f"With the integral terms (k_i) and a 0.03 s servo: "
+          f"{'stable' if full.stable else 'UNSTABLE'}, rightmost pole "
+          f"{_cplx(full.eigenvalues[0].real, full.eigenvalues[0].imag)}")
+    if full.stable:
+        for loop, m in margins.items():
+            print(f"  loop broken at {loop:<8} disk margin {m.disk_margin:.2f} (gain "
+                  f"{m.disk_gain_margin[0]:.2f}-{m.disk_gain_margin[1]:.2f}, phase "
+                  f"±{m.disk_phase_margin:.1f} deg), phase margin {m.phase_margin:.1f} deg at "
+                  f"{m.gain_crossover:.3g} rad/s")
     return 0
 
 

@@ -2,13 +2,14 @@
 
 Each of the five stages (V; h, γ, θ, Q) has the same law on its error e,
 
-    u_s = −n_s [ k_s e + ς_s R(N̂_s, ê, ι_s) + c_s ê |I_s| ],   ê = e / E_s,
+    u_s = −n_s [ k_s e + ς_s R(N̂_s, ê, ι_s) + c_s ê |I_s| + k_i,s I_s ],   ê = e / E_s,
     R(N̂, ê, ι) = N̂² ê / sqrt(N̂² ê² + ι²),
     dI_s/dt = ê,   dN̂_s/dt = r_s |ê|,   ι_s(t) = max(ι(t), ι_floor,s),
 
-where n_s is the sign of the stage's control gain (Assumption 1; the last
-term is the paper's −n₂ c e ∫e with n₂ = sign(g ∫e)). The stages chain as
-Eq. (16), (27)-(28), (32)-(33), (44):
+where n_s is the sign of the stage's control gain (Assumption 1; the c
+term is the paper's −n₂ c e ∫e with n₂ = sign(g ∫e); the linear integral
+term k_i I is hfvctl's option, 0 in the paper's law and in ``tuned``). The
+stages chain as Eq. (16), (27)-(28), (32)-(33), (44):
 
     Φ_cmd = Φ_ff + u_V(V − V_ref)
     χ_γ   = u_h(h − h_ref)                          ("paper" altitude form)
@@ -16,6 +17,9 @@ Eq. (16), (27)-(28), (32)-(33), (44):
     χ_θ   = α_ff + u_γ(γ − χ_γ)
     χ_Q   = u_θ(θ − χ_θ)
     δe_cmd = δe_ff + u_Q(Q − χ_Q)
+
+(Φ_ff, δe_ff, α_ff) are the design model's trim at the initial condition, or
+its trim at (V_ref, h_ref) (``feedforward_schedule="reference"``).
 
 AATC uses ι(t) = ι_num / (t² + ι_off) (1/(t² + 0.1) in the paper). CATC,
 the paper's unnamed "conventional adaptive tracking control" comparator,
@@ -164,11 +168,6 @@ class ControllerParams:
     schedule_span: tuple = (500.0, 2000.0)
     """Half-widths (ΔV [ft/s], Δh [ft]) of the trim grid of the ``reference``
     feed-forward schedule, > 0."""
-    flight_path_feedforward: bool = False
-    """``True``: the γ stage's virtual control adds the commanded flight-path
-    angle, χ_θ = α_ff + χ_γ + u_γ(γ − χ_γ), since θ = α + γ (kinematics), so
-    the γ stage only has to supply the angle-of-attack correction. ``False``
-    (default): χ_θ = α_ff + u_γ (the paper's Eq. 28 with SPEC 5.3's α*)."""
 
     def __post_init__(self) -> None:
         for s in STAGES:
@@ -193,8 +192,6 @@ class ControllerParams:
             raise ValueError(f"ControllerParams.schedule_span must be two positive numbers "
                              f"(ΔV ft/s, Δh ft), got {self.schedule_span!r}")
         object.__setattr__(self, "schedule_span", tuple(float(v) for v in span))
-        if not isinstance(self.flight_path_feedforward, bool):
-            raise ValueError("ControllerParams.flight_path_feedforward must be a bool")
 
     def stage(self, name: str) -> StageGains:
         """Gains of stage ``name``."""
@@ -226,7 +223,8 @@ _PAPER_STAGE = dict(varsigma=2.0, r=0.01, c=1e-4)
 
 #: Presets as data. ``paper`` is Dong et al.'s printed design (diverges on
 #: this model, SPEC 5.1); ``tuned`` is SPEC 5.3's working design;
-#: ``tuned_floor`` adds ι ≥ 0.1 in the h, γ, θ stages for long runs.
+#: ``tuned_floor`` adds ι ≥ 0.1 in the h, γ, θ stages for long runs;
+#: ``robust`` (below) adds linear integral action and re-separated gains.
 PRESETS: dict[str, ControllerParams] = {
     "paper": ControllerParams(
         V=StageGains(k=1.0, varsigma=1.0, r=0.01, c=1e-4),
@@ -245,6 +243,29 @@ PRESETS: dict[str, ControllerParams] = {
 }
 PRESETS["tuned_floor"] = PRESETS["tuned"].replace(
     h__iota_floor=0.1, gamma__iota_floor=0.1, theta__iota_floor=0.1, name="tuned_floor")
+#: ``robust``: ``tuned_floor`` (same ς, r, c, E, rate form, initial-trim
+#: feed-forward, AATC's decaying ι(t) with ι ≥ 0.1 in h, γ, θ) plus three changes,
+#: each measured by ``analysis/robust_preset.py`` (ablation there):
+#:
+#: 1. linear integral action on the integral states the law already has:
+#:    k_i = 15 (V; Φ per ft/s·s), 0.2 (h; ft/s per ft·s), 10 (γ; 1/s), so the
+#:    altitude chain is type 2 in h and in γ (the γ integral follows the ramp
+#:    of χ_γ = (ḣ_ref + u_h)/V that a proportional γ stage lags);
+#: 2. ι ≥ 0.1 in the Q stage too (without it the δe relay makes CVODE crawl in
+#:    long holds: 17× the right-hand-side calls over 1000 s);
+#: 3. gains re-separated for the integrators, from the linearisation
+#:    (``hfvctl.stability.integral_stability`` / ``loop_margins``): k_V = 1.5,
+#:    k_h = 0.5, k_γ = 15, k_θ = 3, k_Q = 25. Linear-part poles at trim (servo
+#:    τ = 0.03 s included) slowest first: −0.31 ± 0.34j (h), −0.69 ± 1.23j (γ),
+#:    −2.95 (θ), −10.9 ± 13.2j (Q), V/I_V near −12 ± 34j and −16; disk margins
+#:    1.04 at δe, 0.66 at Φ, 0.70 at the altitude stage's output.
+PRESETS["robust"] = PRESETS["tuned_floor"].replace(
+    V__k=1.5, V__ki=15.0,
+    h__k=0.5, h__ki=0.2,
+    gamma__k=15.0, gamma__ki=10.0,
+    theta__k=3.0,
+    Q__k=25.0, Q__iota_floor=0.1,
+    name="robust")
 
 
 def catc(params: ControllerParams, iota0: float = 0.1) -> ControllerParams:
@@ -333,8 +354,6 @@ class ControllerConstants(NamedTuple):
     """Same, δe*."""
     alpha_coef: tuple = (0.0, 0.0, 0.0, 0.0, 0.0)
     """Same, α*."""
-    flight_path_ff: float = 0.0
-    """1: χ_θ adds χ_γ."""
 
 
 _ZERO5 = (0.0, 0.0, 0.0, 0.0, 0.0)
@@ -368,8 +387,7 @@ def controller_constants(params: ControllerParams, signs: GainSigns,
         Phi_ff=float(ff[0]), delta_e_ff=float(ff[1]), alpha_ff=float(ff[2]),
         ki=tuple(float(g.ki) for g in st), ff_scheduled=1.0 if scheduled else 0.0,
         ff_V0=float(V0), ff_h0=float(h0), Phi_coef=tuple(float(v) for v in cP),
-        delta_e_coef=tuple(float(v) for v in cd), alpha_coef=tuple(float(v) for v in ca),
-        flight_path_ff=1.0 if params.flight_path_feedforward else 0.0)
+        delta_e_coef=tuple(float(v) for v in cd), alpha_coef=tuple(float(v) for v in ca))
 
 
 def trim_schedule(trim, span: tuple[float, float] = (500.0, 2000.0), points: int = 5
@@ -479,10 +497,7 @@ def controller_law(t, V, h, gamma, theta, Q, V_ref, h_ref, h_ref_dot, xc, C):
 
     e_gamma = gamma - chi_gamma
     u_g, eh_g = _stage(e_gamma, xc[4], xc[5], np.maximum(iota, C.iota_floor[2]), 2, C)
-    if C.flight_path_ff:
-        chi_theta = alpha_ff + chi_gamma + u_g
-    else:
-        chi_theta = alpha_ff + u_g
+    chi_theta = alpha_ff + u_g
 
     e_theta = theta - chi_theta
     chi_Q, eh_t = _stage(e_theta, xc[6], xc[7], np.maximum(iota, C.iota_floor[3]), 3, C)

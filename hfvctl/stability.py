@@ -8,6 +8,12 @@ preset diverges (unstable poles near +35.7 and +3.4 1/s: k_h = 2 rad/ft on
 an altitude error in feet) and SPEC 5.3 lists the tuned preset's poles
 (≈ −30.9 V, −12.2 Q, −1.43 θ, −0.60 γ, −0.29 h).
 
+A design with linear integral action (``StageGains.ki > 0``) has a linear
+part larger than the proportional one: :func:`integral_stability` keeps the
+integral state I_s of every stage whose k_i > 0 (still N̂ = 0, c = 0) and
+:func:`loop_margins` breaks that loop at a plant input (δe or Φ) and
+returns python-control's gain, phase and disk margins there.
+
 Examples
 --------
 >>> from hfvctl.stability import local_stability
@@ -18,6 +24,7 @@ True
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import control as ct
@@ -35,7 +42,8 @@ from hfvctl.params import HFVParams
 from hfvctl.plant import hfv_plant
 from hfvctl.trim import _participation, central_jacobian, trim_cruise
 
-__all__ = ["LocalStability", "proportional_part", "local_stability"]
+__all__ = ["LocalStability", "proportional_part", "local_stability", "integral_part",
+           "linear_loop", "integral_stability", "LoopMargins", "loop_margins"]
 
 
 @dataclass(frozen=True)
@@ -112,3 +120,191 @@ def local_stability(preset: str | ControllerParams = "tuned",
     eigvals, part = eigvals[order], part[:, order]
     dominant = tuple(STATE_NAMES[int(np.argmax(part[:, k]))] for k in range(len(eigvals)))
     return LocalStability(label, eigvals, dominant, lin)
+
+
+def integral_part(design: ControllerParams) -> ControllerParams:
+    """The design's linear part: c = 0, r = 0, N̂(0) = 0, the linear integral gains kept."""
+    return proportional_part(design)
+
+
+def _integral_stages(design: ControllerParams) -> tuple[int, ...]:
+    return tuple(j for j, s in enumerate(STAGES) if design.stage(s).ki > 0)
+
+
+def linear_loop(design: str | ControllerParams = "tuned", params: HFVParams | None = None,
+                V: float = 7700.0, h: float = 85000.0, servo_tau: float = 0.0
+                ) -> ct.StateSpace:
+    """Linearisation at trim of the plant under the linear part of a design.
+
+    The linear part is :func:`integral_part`: the proportional terms, the
+    trim feed-forward and the ``-n k_i I`` terms (N̂ = 0, c = 0, so the robust
+    and |∫e| terms vanish). References are held at the trim (V, h).
+    ``servo_tau`` > 0 puts a first-order lag of that time constant [s] between
+    each command and the plant (the hysteresis actuators' servo, SPEC 5.3;
+    the Bouc–Wen loop itself has unit gain at small amplitude only, and is
+    not linearised).
+
+    Returns
+    -------
+    control.StateSpace
+        States: the plant's, then ``I_<stage>`` of every stage with k_i > 0.
+        Inputs ``w_Phi``, ``w_delta_e``: additive perturbations at the plant
+        inputs (Φ = Φ_cmd + w_Φ, δe = δe_cmd + w_δe); ``w_h_ref_dot``: a
+        perturbation of the ḣ_ref the law sees [ft/s] (in the rate form it
+        enters χ_γ exactly as the altitude stage's output does). Outputs ``Phi_cmd``,
+        ``delta_e_cmd``, ``e_V``, ``e_h``: the loop closed through the
+        controller, so ``A`` is the closed loop.
+    """
+    design = get_preset(design) if isinstance(design, str) else design
+    trim = trim_cruise(V, h, params)
+    lin_design = integral_part(design)
+    C = resolve_controller(lin_design, trim.params, trim)
+    stages = _integral_stages(lin_design)
+    V_ref, h_ref = trim.states[0], trim.states[1]
+    n_p, n_i = len(STATE_NAMES), len(stages)
+    plant = hfv_plant(trim.params)
+    u0 = np.asarray(trim.inputs, dtype=float)
+
+    def law(x, w_hdot=0.0):
+        xc = np.zeros(2 * len(STAGES))
+        for k, j in enumerate(stages):
+            xc[2 * j] = x[n_p + k]
+        out, der = controller_law(0.0, x[0], x[1], x[2], x[3], x[4], V_ref, h_ref, w_hdot,
+                                  xc, C)
+        return out, der
+
+    n_s = 2 if servo_tau > 0 else 0
+
+    def f(z):
+        x, w = z[:n_p + n_i + n_s], z[n_p + n_i + n_s:]
+        out, der = law(x, w[2])
+        u = np.array([out[0], out[1]]) + w[:2]
+        if n_s:
+            act = x[n_p + n_i:]
+            dx = plant.dynamics(0.0, x[:n_p], act)
+            dact = (u - act) / servo_tau
+        else:
+            dx = plant.dynamics(0.0, x[:n_p], u)
+            dact = np.zeros(0)
+        return np.concatenate([dx, [der[2 * j] for j in stages], dact])
+
+    def g(z):
+        x, w = z[:n_p + n_i + n_s], z[n_p + n_i + n_s:]
+        out, _ = law(x, w[2])
+        return np.array([out[0], out[1], out[2], out[3]])
+
+    z0 = np.concatenate([trim.states, np.zeros(n_i), u0[:n_s], np.zeros(3)])
+    out0, _ = law(z0[:n_p + n_i])
+    if not np.allclose([out0[0], out0[1]], u0, rtol=0, atol=1e-9) and lin_design.feedforward:
+        raise ValueError("the design's command at trim is not the trim input")
+    Jf, Jg = central_jacobian(f, z0), central_jacobian(g, z0)
+    n = n_p + n_i + n_s
+    states = (list(STATE_NAMES) + [f"I_{STAGES[j]}" for j in stages]
+              + (["Phi_servo", "delta_e_servo"] if n_s else []))
+    return ct.ss(Jf[:, :n], Jf[:, n:], Jg[:, :n], Jg[:, n:], states=states,
+                 inputs=["w_Phi", "w_delta_e", "w_h_ref_dot"],
+                 outputs=["Phi_cmd", "delta_e_cmd", "e_V", "e_h"], name="linear_loop")
+
+
+def integral_stability(design: str | ControllerParams = "tuned",
+                       params: HFVParams | None = None, V: float = 7700.0,
+                       h: float = 85000.0, servo_tau: float = 0.0) -> LocalStability:
+    """Closed-loop eigenvalues of the design's linear part, integral states included.
+
+    For a design without integral gains (and ``servo_tau = 0``) this equals
+    :func:`local_stability`. ``servo_tau``: see :func:`linear_loop`.
+    """
+    sys = linear_loop(design, params, V, h, servo_tau)
+    label = design if isinstance(design, str) else design.name
+    eigvals, part = _participation(sys.A)
+    order = np.argsort(-eigvals.real)
+    eigvals, part = eigvals[order], part[:, order]
+    names = sys.state_labels
+    dominant = tuple(names[int(np.argmax(part[:, k]))] for k in range(len(eigvals)))
+    closed = ct.ss(sys.A, np.zeros((sys.nstates, 0)), np.eye(sys.nstates),
+                   np.zeros((sys.nstates, 0)), states=names, outputs=names,
+                   name="linear_loop_closed")
+    return LocalStability(label, eigvals, dominant, closed)
+
+
+@dataclass(frozen=True)
+class LoopMargins:
+    """Margins of a design's linear loop broken at one point."""
+
+    loop: str
+    """``delta_e`` or ``Phi``: broken at that plant input (the other stays closed);
+    ``h``: broken at the altitude stage's output ḣ_cmd (rate form), the inner
+    γ, θ, Q and V stages closed."""
+    gain_margin: float
+    """Upper gain margin [-] (python-control ``stability_margins``; inf if none)."""
+    phase_margin: float
+    """Phase margin [deg]."""
+    phase_crossover: float
+    """Frequency of the gain margin [rad/s]."""
+    gain_crossover: float
+    """Frequency of the phase margin [rad/s]."""
+    disk_margin: float
+    """Symmetric disk margin α [-] (python-control ``disk_margins``, skew 0)."""
+    disk_gain_margin: tuple[float, float]
+    """Gain range (1 − α/2)/(1 + α/2) … (1 + α/2)/(1 − α/2) the disk guarantees [-]."""
+    disk_phase_margin: float
+    """Phase change the disk guarantees [deg]."""
+    loop_transfer: ct.StateSpace
+    """L(s): the loop transfer at the break, negative-feedback convention."""
+
+    def as_dict(self) -> dict:
+        """JSON-ready view (without the transfer function)."""
+        return {"loop": self.loop, "gain_margin": self.gain_margin,
+                "phase_margin_deg": self.phase_margin,
+                "phase_crossover_rad_s": self.phase_crossover,
+                "gain_crossover_rad_s": self.gain_crossover, "disk_margin": self.disk_margin,
+                "disk_gain_margin": list(self.disk_gain_margin),
+                "disk_phase_margin_deg": self.disk_phase_margin}
+
+
+def loop_margins(design: str | ControllerParams = "tuned", loop: str = "delta_e",
+                 params: HFVParams | None = None, V: float = 7700.0, h: float = 85000.0,
+                 omega: np.ndarray | None = None, servo_tau: float = 0.0) -> LoopMargins:
+    """Gain, phase and disk margins of the design's linear part, broken at one point.
+
+    ``loop = "delta_e"``: opened at the elevator (which closes the h, γ, θ and
+    Q stages), ``"Phi"``: at the throttle (the V stage); the other input stays
+    closed. ``"h"``: opened at the altitude stage's output ḣ_cmd (rate form
+    only), so L(s) = (k_h + k_i/s)·P(s) with P the loop from ḣ_cmd to e_h
+    with every other stage closed: the altitude chain's own margins.
+    L(s) = −(signal at the break)/(perturbation at the break), so the closed
+    loop is 1/(1 + L). With the loop opened at δe the open loop contains the
+    unstable short-period pole, so the classical margins are read with the
+    Nyquist count in mind (python-control reports the smallest, which may be
+    a lower gain margin < 1); the disk margin (which needs the closed loop
+    stable) is the more telling figure. ``servo_tau``: see :func:`linear_loop`.
+    """
+    if loop not in ("delta_e", "Phi", "h"):
+        raise ValueError(f"unknown loop {loop!r}; expected 'delta_e', 'Phi' or 'h'")
+    design = get_preset(design) if isinstance(design, str) else design
+    if loop == "h":
+        if design.altitude_form != "rate":
+            raise ValueError("loop 'h' needs the rate-form altitude stage")
+        gh = design.h
+        # the altitude stage switched off (k > 0 is required: 1e-300 contributes nothing)
+        sys = linear_loop(design.replace(h__k=1e-300, h__ki=0.0), params, V, h, servo_tau)
+        P = ct.ss(sys.A, sys.B[:, [2]], sys.C[[3], :], sys.D[[3], [2]].reshape(1, 1))
+        Ch = ct.tf([gh.k, gh.ki / gh.error_scale], [1.0, 0.0]) if gh.ki > 0 else gh.k
+        L = ct.ss(ct.series(P, Ch), name="L_h")
+    else:
+        sys = linear_loop(design, params, V, h, servo_tau)
+        j = 1 if loop == "delta_e" else 0
+        A, B, Cm, D = sys.A, sys.B, sys.C, sys.D
+        # x' = A x + B w with A = A_p + B_j K_j + B_o K_o; opening input j removes B_j K_j
+        Kj = Cm[j, :]
+        A_open = A - np.outer(B[:, j], Kj)
+        L = ct.ss(A_open, B[:, [j]], -Kj[None, :], -D[[j], [j]].reshape(1, 1),
+                  name=f"L_{loop}")
+    gm, pm, _sm, wpc, wgc, _wms = ct.stability_margins(L)
+    w = np.logspace(-4, 3, 4000) if omega is None else np.asarray(omega, float)
+    dm, dgm, dpm = ct.disk_margins(L, w, skew=0.0)
+    alpha = float(np.min(dm))
+    return LoopMargins(loop, float(gm), float(pm), float(wpc), float(wgc), alpha,
+                       (float((1 - alpha / 2) / (1 + alpha / 2)),
+                        float((1 + alpha / 2) / (1 - alpha / 2)) if alpha < 2 else math.inf),
+                       float(np.min(dpm)), L)

@@ -177,6 +177,26 @@ def test_stability_tuned_stable(capsys):
     assert reals[0] == pytest.approx(-30.9, abs=0.1)   # SPEC 5.3 V pole
 
 
+def test_stability_reports_integral_loop_and_margins_of_the_library(capsys):
+    from hfvctl.stability import integral_stability, loop_margins
+
+    assert main(["stability", "--preset", "robust", "--json"]) == 0
+    d = json.loads(capsys.readouterr().out)
+    full = integral_stability("robust", servo_tau=0.03)
+    assert d["with_integrals_and_servo"]["stable"] is full.stable is True
+    got = np.sort_complex([complex(r["real"], r["imag"])
+                           for r in d["with_integrals_and_servo"]["eigenvalues"]])
+    assert np.allclose(got, np.sort_complex(full.eigenvalues), rtol=0, atol=1e-12)
+    for loop in ("delta_e", "Phi", "h"):
+        m = loop_margins("robust", loop, servo_tau=0.03)
+        assert d["margins"][loop]["disk_margin"] == pytest.approx(m.disk_margin, rel=1e-12)
+        # a stable loop's disk margin is positive; a symmetric disk of alpha guarantees
+        # gains (1 - a/2)/(1 + a/2) .. its inverse (by definition)
+        a = m.disk_margin
+        assert a > 0 and d["margins"][loop]["disk_gain_margin"][0] == pytest.approx(
+            (1 - a / 2) / (1 + a / 2), rel=1e-12)
+
+
 # ----------------------------------------------------------------- simulate
 
 @pytest.fixture(scope="module")

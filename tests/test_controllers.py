@@ -468,3 +468,153 @@ def test_tuned_preset_locally_stable_with_spec_poles(trim):
     ref = _oracle_proportional_eigs(_spec_gains("tuned", trim), trim)
     for lam in ls.eigenvalues:
         assert abs(lam - _closest(ref, lam)) <= 2e-3 * abs(lam)
+
+
+# ------------------------------------------- linear integral term (k_i) and robust
+
+def _robust_gains(trim):
+    """Oracle G of the 'robust' preset, typed from its documented values."""
+    G = _spec_gains("tuned_floor", trim)
+    G.update(k_V=1.5, k_h=0.5, k_gamma=15.0, k_theta=3.0, k_Q=25.0, iota_floor_Q=0.1,
+             ki_V=15.0, ki_h=0.2, ki_gamma=10.0)
+    return G
+
+
+def _oracle_stage_with_ki(original):
+    """oracle._stage plus the option's term: out -= n k_i I (k_i from G, default 0)."""
+    def stage(s, e, n, t, xc, G, dxc):
+        return original(s, e, n, t, xc, G, dxc) - n * G.get("ki_" + s, 0.0) * xc["I_" + s]
+    return stage
+
+
+@pytest.mark.parametrize("ctrl", ["aatc", "catc"])
+def test_robust_block_matches_oracle_with_integral_term(ctrl, trim, monkeypatch):
+    monkeypatch.setattr(oracle, "_stage", _oracle_stage_with_ki(oracle._stage))
+    G = _robust_gains(trim)
+    if ctrl == "catc":
+        G = _spec_catc(G)
+    block = controller_block(_design("robust", ctrl), trim=trim)
+    for t, y, ref, xc in _points(G):
+        u = [y["V"], y["h"], y["gamma"], y["theta"], y["Q"],
+             ref["V_ref"], ref["h_ref"], ref["h_ref_dot"]]
+        x = [xc[n] for n in CONTROLLER_STATES]
+        got_o = np.asarray(block.output(t, x, u), float)
+        got_d = np.asarray(block.dynamics(t, x, u), float)
+        ref_o, ref_d = _oracle_vectors(t, y, ref, xc, G)
+        spr_o, spr_d = _rounding_spread(t, y, ref, xc, G, ref_o, ref_d)
+        # the k_i I terms enter each chi: allow their rounding too
+        ki_size = max(G.get(f"ki_{s}", 0.0) * abs(xc[f"I_{s}"]) for s in STAGES)
+        for got, want, spr in ((got_o, ref_o, spr_o), (got_d, ref_d, spr_d)):
+            tol = (1e-12 * np.maximum(np.abs(want), np.abs(got)) + 4 * spr
+                   + 64 * EPS * ki_size * np.maximum(1.0, np.abs(want)) + 1e-300)
+            assert np.all(np.abs(got - want) <= tol), (t, got - want, tol)
+
+
+def test_integral_term_is_linear_in_I_of_its_stage(trim):
+    """Φ_cmd moves by exactly −n_V k_i,V ΔI_V when I_V moves (V stage alone)."""
+    from hfvctl.controllers import controller_law, resolve_controller
+
+    d = PRESETS["robust"].replace(V__c=0.0)
+    C = resolve_controller(d, trim=trim)
+    x = trim.states
+    base = np.zeros(10)
+    o0, _ = controller_law(5.0, x[0] + 0.3, x[1], x[2], x[3], x[4], x[0], x[1], 0.0, base, C)
+    xc = base.copy()
+    xc[0] = 0.25
+    o1, _ = controller_law(5.0, x[0] + 0.3, x[1], x[2], x[3], x[4], x[0], x[1], 0.0, xc, C)
+    assert o1[0] - o0[0] == pytest.approx(-C.n[0] * 15.0 * 0.25, rel=1e-12)
+    assert o1[1] == o0[1]                      # δe does not see I_V
+
+
+# ------------------------------------------------ trim feed-forward schedule
+
+def test_trim_schedule_fits_the_trim(trim):
+    from hfvctl.controllers import _scheduled, trim_schedule
+
+    V0, h0, cP, cd, ca = trim_schedule(trim)
+    assert (V0, h0) == (7700.0, 85000.0)
+    for V, h in ((8000.0, 86000.0), (7400.0, 84300.0), (7900.0, 85500.0)):
+        tr = trim_cruise(V, h)
+        dV, dh = V - V0, h - h0
+        # measured fit errors within the grid: ≤ 2.2e-5 (Φ), 5.4e-5 rad (δe), 1.3e-5 rad (α)
+        assert _scheduled(trim.inputs[0], cP, dV, dh) == pytest.approx(tr.inputs[0], abs=5e-5)
+        assert _scheduled(trim.inputs[1], cd, dV, dh) == pytest.approx(tr.inputs[1], abs=1e-4)
+        assert _scheduled(trim.alpha, ca, dV, dh) == pytest.approx(tr.alpha, abs=2e-5)
+
+
+def test_scheduled_feedforward_follows_the_reference(trim):
+    from hfvctl.controllers import controller_law, resolve_controller
+
+    fixed = PRESETS["tuned"]
+    sched = fixed.replace(feedforward_schedule="reference")
+    Cf, Cs = resolve_controller(fixed, trim=trim), resolve_controller(sched, trim=trim)
+    assert Cs.ff_scheduled == 1.0 and Cf.ff_scheduled == 0.0
+    x, xc = trim.states, np.zeros(10)
+    # at the schedule's centre the commands are the initial trim's, bit for bit
+    args = (x[0], x[1], x[2], x[3], x[4], x[0], x[1], 0.0, xc)
+    assert controller_law(3.0, *args, Cs)[0] == controller_law(3.0, *args, Cf)[0]
+    # at the reference (8000, 86000), with the vehicle there and trimmed, the
+    # feed-forward is that trim (to the fit's accuracy) and the errors are zero
+    tr = trim_cruise(8000.0, 86000.0)
+    y = tr.states
+    out, _ = controller_law(3.0, y[0], y[1], y[2], y[3], y[4], y[0], y[1], 0.0, xc, Cs)
+    assert out[0] == pytest.approx(tr.inputs[0], abs=5e-5)
+    assert out[8] == pytest.approx(tr.alpha, abs=2e-5)        # chi_theta = alpha*
+    # δe also carries the θ and Q stages' answer to the α fit error (≈ 1e-5 rad):
+    # k_Q k_θ · 1e-5 ≈ 3e-4 rad
+    assert out[1] == pytest.approx(tr.inputs[1], abs=1e-3)
+
+
+def test_schedule_needs_a_schedule(trim):
+    from hfvctl.controllers import controller_constants
+
+    with pytest.raises(ValueError, match="schedule"):
+        controller_constants(PRESETS["tuned"].replace(feedforward_schedule="reference"),
+                             gain_signs(trim), (0.27, 0.22, 0.03))
+
+
+# --------------------------------------------- linear part with integrators
+
+def test_integral_stability_equals_local_stability_without_ki():
+    from hfvctl.stability import integral_stability
+
+    a = np.sort_complex(local_stability("tuned").eigenvalues)
+    b = np.sort_complex(integral_stability("tuned").eigenvalues)
+    assert np.allclose(a, b, rtol=1e-6, atol=1e-9)
+
+
+def test_integral_stability_adds_the_integral_states():
+    from hfvctl.stability import integral_stability
+
+    st = integral_stability("robust", servo_tau=0.03)
+    assert st.system.state_labels[9:] == ["I_V", "I_h", "I_gamma", "Phi_servo",
+                                          "delta_e_servo"]
+    assert st.stable
+    ev = st.eigenvalues
+    # documented in PRESETS['robust']: slowest pair -0.31 ± 0.34j, then -0.69 ± 1.23j
+    assert np.min(np.abs(ev - complex(-0.31, 0.34))) < 0.01
+    assert np.min(np.abs(ev - complex(-0.69, 1.23))) < 0.01
+
+
+def test_loop_margins():
+    import warnings
+
+    from hfvctl.stability import loop_margins
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        m = loop_margins("robust", "delta_e", servo_tau=0.03)
+        assert m.disk_margin == pytest.approx(1.04, abs=0.01)
+        lo, hi = m.disk_gain_margin
+        assert lo < 1.0 < hi
+        assert loop_margins("robust", "Phi", servo_tau=0.03).disk_margin == pytest.approx(
+            0.66, abs=0.01)
+        mh = loop_margins("robust", "h", servo_tau=0.03)
+        assert mh.disk_margin == pytest.approx(0.70, abs=0.01)
+        assert 0.5 < mh.gain_crossover < 1.0
+        # the h break with k_h alone (tuned): L(s) = k_h P(s)
+        assert loop_margins("tuned", "h").gain_crossover == pytest.approx(0.165, abs=0.005)
+    with pytest.raises(ValueError, match="rate-form"):
+        loop_margins("paper", "h")
+    with pytest.raises(ValueError, match="loop"):
+        loop_margins("tuned", "bogus")
