@@ -410,13 +410,8 @@ def build_closed_loop(controller: str = "aatc", actuators: str = "ideal",
     Parameters
     ----------
     controller : str or system or callable
-        ``aatc``, ``catc`` (the paper's law, :mod:`hfvctl.controllers`),
-        ``lqr`` (:mod:`hfvctl.lqr`), or a block of your own: a python-control
-        system, a factory ``f(design_params, design_trim) -> system``, or
-        ``"MODULE:FUNCTION"`` naming either. Its inputs may be any of
-        :data:`CONTROLLER_SIGNALS`, its outputs must include ``Phi_cmd`` and
-        ``delta_e_cmd``; its states start at zero. The loop computes
-        ``e_V``, ``e_h`` itself (:func:`tracking_errors`).
+        ``aatc``, ``catc``, ``lqr`` or a block of your own (see
+        :class:`ClosedLoopSpec`).
     actuators : str
         ``ideal``, ``deadzone`` or ``hysteresis``.
     preset : str

@@ -40,6 +40,7 @@ import numpy as np
 from scipy.signal import butter, sosfiltfilt
 
 from hfvctl import _toml
+from hfvctl._check import finite_real as _real
 
 __all__ = [
     "Constant",
@@ -68,15 +69,6 @@ NOISE_FILTER_ORDER = 4
 #: that linear interpolation between grid points follows the signal (peak
 #: error of a sine sampled this way: 1 − cos(π/20) ≈ 1.2 %).
 POINTS_PER_PERIOD = 20
-
-
-def _real(owner: str, name: str, value) -> float:
-    if isinstance(value, bool) or not isinstance(value, numbers.Real):
-        raise ValueError(f"{owner}.{name} must be a number, got {value!r}")
-    value = float(value)
-    if not math.isfinite(value):
-        raise ValueError(f"{owner}.{name} must be finite, got {value!r}")
-    return value
 
 
 def _positive(owner: str, name: str, value) -> float:

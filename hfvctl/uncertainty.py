@@ -66,7 +66,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import math
 import numbers
 import os
 from collections.abc import Mapping
@@ -75,6 +74,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from hfvctl import _toml
+from hfvctl._check import finite_real as _real
 from hfvctl.actuators import (
     ACTUATOR_CASES,
     CASE1_DEADZONE,
@@ -154,15 +154,6 @@ def _actuator_nominal(signal: str, fld: str) -> float:
     if fld in DEADZONE_FIELDS:
         return float(getattr(CASE1_DEADZONE[signal], fld))
     return float(getattr(CASE2_HYSTERESIS[signal], fld))
-
-
-def _real(owner: str, name: str, value) -> float:
-    if isinstance(value, bool) or not isinstance(value, numbers.Real):
-        raise ValueError(f"{owner}.{name} must be a number, got {value!r}")
-    value = float(value)
-    if not math.isfinite(value):
-        raise ValueError(f"{owner}.{name} must be finite, got {value!r}")
-    return value
 
 
 @dataclass(frozen=True)
