@@ -250,6 +250,36 @@ class _Progress:
             self.progress(float(t), self.t_final)
 
 
+class _CtrlC:
+    """While CVODE runs, Ctrl-C sets a flag instead of raising inside its C callbacks.
+
+    A KeyboardInterrupt raised in a callback has to cross SUNDIALS' C stack;
+    older scikit-sundae builds (1.1 on Python 3.10) crash on it. The flag is
+    read after every output sample. Only the main thread can own SIGINT, and a
+    handler someone else installed is left alone.
+    """
+
+    def __enter__(self):
+        import signal
+        import threading
+
+        self.pressed, self.previous = False, None
+        if (threading.current_thread() is threading.main_thread()
+                and signal.getsignal(signal.SIGINT) is signal.default_int_handler):
+            self.previous = signal.signal(signal.SIGINT, self._press)
+        return self
+
+    def _press(self, signum, frame):
+        self.pressed = True
+
+    def __exit__(self, *exc):
+        import signal
+
+        if self.previous is not None:
+            signal.signal(signal.SIGINT, self.previous)
+        return False
+
+
 def _integrate_cvode(problem, x0, t_eval, settings, method, atol, progress) -> Integration:
     from sksundae.cvode import CVODE
 
@@ -282,22 +312,27 @@ def _integrate_cvode(problem, x0, t_eval, settings, method, atol, progress) -> I
     report = _Progress(progress, t_final)
     status, message, event, k = "ok", "reached t_final", None, 1
     res = solver.init_step(float(t_eval[0]), x0)
-    try:
-        for k in range(1, t_eval.size):
-            res = solver.step(float(t_eval[k]), "normal", t_final)
-            if res.status == 2:  # the envelope root
-                status, message = "event", "envelope crossed"
-                event = (float(res.t), np.array(res.y))
-                break
-            if res.status < 0:
-                status, message = "failed", res.message
-                break
-            xs[k] = res.y
-            report(t_eval[k])
-        else:
-            k = t_eval.size
-    except KeyboardInterrupt:
-        status, message = "interrupted", "interrupted"
+    with _CtrlC() as ctrl_c:
+        try:
+            for k in range(1, t_eval.size):
+                res = solver.step(float(t_eval[k]), "normal", t_final)
+                if res.status == 2:  # the envelope root
+                    status, message = "event", "envelope crossed"
+                    event = (float(res.t), np.array(res.y))
+                    break
+                if res.status < 0:
+                    status, message = "failed", res.message
+                    break
+                xs[k] = res.y
+                report(t_eval[k])
+                if ctrl_c.pressed:
+                    k += 1
+                    status, message = "interrupted", "interrupted"
+                    break
+            else:
+                k = t_eval.size
+        except KeyboardInterrupt:  # raised inside a callback (another SIGINT handler ran)
+            status, message = "interrupted", "interrupted"
     n = x0.size
     stats = {"rhs_calls": int(res.nfev), "jacobians": int(res.njev),
              "rhs_evaluations": int(res.nfev) + int(res.njev) * n,
