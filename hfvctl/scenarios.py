@@ -301,7 +301,6 @@ class SimulationResult:
         return self
 
 
-
 def _interconnect_problem(spec: ClosedLoopSpec, T_in: np.ndarray, U: np.ndarray,
                           envelope: Envelope):
     """The python-control system's own ``dynamics`` and ``output`` on the input grid."""
