@@ -91,11 +91,12 @@ class SolverSettings:
 
     method: str = "CVODE-Adams"
     """One of :data:`METHODS`. CVODE-Adams is the default: on the six
-    comparison runs, the paper preset and 600 s runs it gives LSODA's numbers
-    (within 1e-3 relative) with 4-7x fewer right-hand-side calls and in a
-    fraction of the time (README, Performance). LSODA stays one flag away;
-    BDF (scipy's and CVODE's) crawls on the hysteresis case, whose |u̇| terms
-    are not differentiable where the servo reverses."""
+    comparison runs it gives LSODA's numbers within 1e-3 relative (and its own
+    at rtol 1e-10), with 4-33x fewer right-hand-side evaluations and in a
+    fraction of the time (README, Performance; the 600 s limit-cycle runs are
+    sensitive at the percent level for every method). LSODA stays one flag
+    away; scipy's BDF crawls on the hysteresis case, whose |u̇| terms are not
+    differentiable where the servo reverses; CVODE-BDF costs 2-4x Adams."""
     rtol: float = 1e-8
     """Relative tolerance, within :data:`RTOL_RANGE` of the method."""
     atol: float = 1e-10
