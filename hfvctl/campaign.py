@@ -45,7 +45,7 @@ from pathlib import Path
 
 import numpy as np
 
-from hfvctl import __version__
+from hfvctl import __version__, _toml
 from hfvctl._io import atomic_write_text
 from hfvctl.actuators import ACTUATOR_CASES
 from hfvctl.closedloop import BUILTIN_CONTROLLERS
@@ -155,10 +155,15 @@ class CampaignSpec:
         """Every ``(run, case, controller)``, sample-major."""
         return [(i, c, k) for i in range(self.n) for c in self.cases for k in self.controllers]
 
-    def scenario(self, run_index: int, case: str, controller: str) -> Scenario:
+    def sample(self, run_index: int, case: str):
+        """Sample ``run_index``'s truth (:class:`hfvctl.uncertainty.Sample`) for ``case``."""
+        return self.dispersion.sample(sample_generator(self.seed, run_index),
+                                      actuator_case=case)
+
+    def scenario(self, run_index: int, case: str, controller: str,
+                 sample=None) -> Scenario:
         """The scenario of one task: sample ``run_index``'s truth, the nominal design model."""
-        sample = self.dispersion.sample(sample_generator(self.seed, run_index),
-                                        actuator_case=case)
+        sample = self.sample(run_index, case) if sample is None else sample
         # noise seeds from a child of the sample's own sequence: independent of how
         # many parameter draws the dispersion makes
         noise_seed = int(np.random.SeedSequence(self.seed, spawn_key=(run_index, 1))
@@ -186,36 +191,19 @@ class CampaignSpec:
 
     def to_toml(self) -> str:
         """``campaign.toml``: this spec, its dispersion and disturbances, and the hfvctl version."""
-        from hfvctl.disturbances import dump_disturbances
-
-        lines = [f"# hfvctl campaign, written by hfvctl {__version__}",
-                 f'hfvctl_version = "{__version__}"']
-        d = self.to_dict()
-        solver = d.pop("solver")
-        blocks = d.pop("actuator_blocks", None)
-        for k, v in d.items():
-            lines.append(f"{k} = {json.dumps(v)}")
-        lines.append("\n[solver]")
-        lines += [f"{k} = {json.dumps(v)}" for k, v in solver.items()]
-        if blocks:
-            lines.append("\n[actuator_blocks]")
-            lines += [f"{k} = {json.dumps(v)}" for k, v in blocks.items()]
-        lines.append("\n[dispersion]\n" + _indent_tables(dump_dispersion(self.dispersion),
-                                                          "dispersion"))
+        data = {"hfvctl_version": __version__, **self.to_dict(),
+                # each reader owns its format: store the data it reads back
+                "dispersion": _toml.loads(dump_dispersion(self.dispersion))}
         if self.disturbances is not None:
-            lines.append("\n[disturbances]\n" + _indent_tables(
-                dump_disturbances(self.disturbances), "disturbances"))
-        return "\n".join(lines) + "\n"
+            data["disturbances"] = self.disturbances.to_dict()
+        return f"# hfvctl campaign, written by hfvctl {__version__}\n" + _toml.dumps(data)
 
     @classmethod
     def from_toml(cls, text: str, source: str = "campaign.toml") -> CampaignSpec:
         """Read a spec written by :meth:`to_toml`."""
         from hfvctl.uncertainty import dispersion_from_dict
 
-        try:
-            data = _tomllib().loads(text)
-        except ValueError as exc:
-            raise ValueError(f"{source}: not valid TOML: {exc}") from None
+        data = _toml.loads(text, source)
         data.pop("hfvctl_version", None)
         solver = SolverSettings(**data.pop("solver", {}))
         disp, dist = data.pop("dispersion", {}), data.pop("disturbances", None)
@@ -223,26 +211,6 @@ class CampaignSpec:
         disturbances = Disturbances.from_dict(dist, source) if dist is not None else None
         return cls(dispersion=dispersion, disturbances=disturbances, solver=solver,
                    **{k: tuple(v) if isinstance(v, list) else v for k, v in data.items()})
-
-
-def _indent_tables(toml_text: str, prefix: str) -> str:
-    """Re-root a TOML document's tables under ``[prefix....]``."""
-    out = []
-    for line in toml_text.splitlines():
-        s = line.strip()
-        if s.startswith("[") and not s.startswith("[["):
-            out.append(f"[{prefix}.{s[1:-1]}]")
-        else:
-            out.append(line)
-    return "\n".join(out)
-
-
-def _tomllib():
-    try:
-        import tomllib
-    except ImportError:  # Python 3.10
-        import tomli as tomllib
-    return tomllib
 
 
 # ------------------------------------------------------------------ one task
@@ -260,8 +228,8 @@ def run_record(spec: CampaignSpec, task: tuple[int, str, str]) -> dict:
     reason, solver figures, ``wall_time_s`` and the ``param.*`` values used.
     """
     run_index, case, controller = task
-    scenario = spec.scenario(run_index, case, controller)
-    sample = spec.dispersion.sample(sample_generator(spec.seed, run_index), actuator_case=case)
+    sample = spec.sample(run_index, case)
+    scenario = spec.scenario(run_index, case, controller, sample)
     result = run(scenario)
     if result.status == "interrupted":  # Ctrl-C inside the solver: not a record, stop here
         raise KeyboardInterrupt

@@ -225,8 +225,7 @@ def _csv_text(result) -> str:
 
 
 def _stem(scenario) -> str:
-    c = scenario.controller if isinstance(scenario.controller, str) else "custom"
-    return f"{scenario.case}_{c.replace(':', '.')}"
+    return f"{scenario.case}_{scenario.controller_name.replace(':', '.')}"
 
 
 def _write_run(result, out: Path, figures: bool) -> list[Path]:
@@ -267,15 +266,10 @@ def _design_params(args):
 def _actuator_overrides(args):
     if not args.actuator_params:
         return None
-    from hfvctl.campaign import _tomllib
+    from hfvctl import _toml
 
     path = Path(args.actuator_params)
-    try:
-        data = _tomllib().loads(path.read_text())
-    except FileNotFoundError:
-        raise FileNotFoundError(f"actuator parameter file not found: {path}") from None
-    except ValueError as exc:
-        raise ValueError(f"{path}: not valid TOML: {exc}") from None
+    data = _toml.load(path, "actuator parameter file")
     for signal, fields in data.items():
         if not isinstance(fields, dict) or not all(isinstance(v, (int, float))
                                                     for v in fields.values()):

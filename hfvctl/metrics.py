@@ -387,8 +387,7 @@ def compute_metrics(result, sample_times=SAMPLE_TIMES, after: float = 20.0,
                "t_end": float(t[-1]) if t.size else 0.0,
                "diverged_at": result.diverged_at, "diverged_signal": result.diverged_signal,
                "backend": result.backend, "wall_time_s": result.wall_time,
-               "controller": (lambda c: c if isinstance(c, str) else "custom")(
-                   getattr(result.scenario, "controller", None)),
+               "controller": getattr(result.scenario, "controller_name", None),
                "solver": {"method": result.scenario.solver.method,
                           "rtol": result.scenario.solver.rtol, **result.solver_stats}}
     if t.size < 2:

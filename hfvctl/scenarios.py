@@ -204,9 +204,14 @@ class Scenario:
         """Copy with fields changed."""
         return dataclasses.replace(self, **changes)
 
+    @property
+    def controller_name(self) -> str:
+        """The controller as text: its name, ``MODULE:FUNCTION``, or ``custom`` for an object."""
+        return self.controller if isinstance(self.controller, str) else "custom"
+
     def label(self) -> str:
         """Short label, e.g. ``hysteresis/aatc/tuned``."""
-        c = self.controller if isinstance(self.controller, str) else "custom"
+        c = self.controller_name
         if c not in PRESET_CONTROLLERS:  # presets are AATC / CATC designs
             return f"{self.case}/{c}"
         return f"{self.case}/{c}/{self.preset if self.design is None else 'custom'}"

@@ -167,6 +167,13 @@ def test_block_matches_oracle(preset, ctrl, trim):
     assert tuple(block.input_labels) == CONTROLLER_INPUTS
     assert tuple(block.state_labels) == CONTROLLER_STATES
     assert tuple(block.output_labels) == CONTROLLER_OUTPUTS
+    _assert_block_matches_oracle(block, G, f"{preset}/{ctrl}")
+
+
+def _assert_block_matches_oracle(block, G, label, extra_tol=None):
+    """The block's outputs and derivatives at the test points against the oracle: 1e-12
+    relative, plus the law's own rounding-level conditioning (see _rounding_spread) as the
+    floor for values near 0 / near the relay, plus ``extra_tol(xc, want)`` if given."""
     for t, y, ref, xc in _points(G):
         u = [y["V"], y["h"], y["gamma"], y["theta"], y["Q"],
              ref["V_ref"], ref["h_ref"], ref["h_ref_dot"]]
@@ -175,14 +182,14 @@ def test_block_matches_oracle(preset, ctrl, trim):
         got_d = np.asarray(block.dynamics(t, x, u), float)
         ref_o, ref_d = _oracle_vectors(t, y, ref, xc, G)
         spr_o, spr_d = _rounding_spread(t, y, ref, xc, G, ref_o, ref_d)
-        # 1e-12 relative, plus the law's own rounding-level conditioning (see
-        # _rounding_spread) as the floor for values near 0 / near the relay.
         for got, want, spr, names in ((got_o, ref_o, spr_o, CONTROLLER_OUTPUTS),
                                       (got_d, ref_d, spr_d, CONTROLLER_STATES)):
             tol = 1e-12 * np.maximum(np.abs(want), np.abs(got)) + 4 * spr + 1e-300
+            if extra_tol is not None:
+                tol = tol + extra_tol(xc, np.maximum(np.abs(want), np.abs(got)))
             bad = np.abs(got - want) > tol
             assert not bad.any(), (
-                f"{preset}/{ctrl} t={t}: "
+                f"{label} t={t}: "
                 + ", ".join(f"{names[i]} hfvctl={got[i]!r} oracle={want[i]!r}"
                             for i in np.flatnonzero(bad)))
 
@@ -494,20 +501,13 @@ def test_robust_block_matches_oracle_with_integral_term(ctrl, trim, monkeypatch)
     if ctrl == "catc":
         G = _spec_catc(G)
     block = controller_block(_design("robust", ctrl), trim=trim)
-    for t, y, ref, xc in _points(G):
-        u = [y["V"], y["h"], y["gamma"], y["theta"], y["Q"],
-             ref["V_ref"], ref["h_ref"], ref["h_ref_dot"]]
-        x = [xc[n] for n in CONTROLLER_STATES]
-        got_o = np.asarray(block.output(t, x, u), float)
-        got_d = np.asarray(block.dynamics(t, x, u), float)
-        ref_o, ref_d = _oracle_vectors(t, y, ref, xc, G)
-        spr_o, spr_d = _rounding_spread(t, y, ref, xc, G, ref_o, ref_d)
+
+    def ki_rounding(xc, size):
         # the k_i I terms enter each chi: allow their rounding too
         ki_size = max(G.get(f"ki_{s}", 0.0) * abs(xc[f"I_{s}"]) for s in STAGES)
-        for got, want, spr in ((got_o, ref_o, spr_o), (got_d, ref_d, spr_d)):
-            tol = (1e-12 * np.maximum(np.abs(want), np.abs(got)) + 4 * spr
-                   + 64 * EPS * ki_size * np.maximum(1.0, np.abs(want)) + 1e-300)
-            assert np.all(np.abs(got - want) <= tol), (t, got - want, tol)
+        return 64 * EPS * ki_size * np.maximum(1.0, size)
+
+    _assert_block_matches_oracle(block, G, f"robust/{ctrl}", ki_rounding)
 
 
 def test_integral_term_is_linear_in_I_of_its_stage(trim):
