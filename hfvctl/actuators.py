@@ -202,22 +202,38 @@ def _check_signal(signal: str) -> None:
 
 
 def _clip(v, limits: ActuatorLimits):
-    return np.minimum(np.maximum(v, limits.lower), limits.upper)
+    """Saturate a scalar signal (no-op without limits; scalars so that it traces)."""
+    if not math.isinf(limits.lower):
+        v = np.maximum(v, limits.lower)
+    if not math.isinf(limits.upper):
+        v = np.minimum(v, limits.upper)
+    return v
 
 
-def _static_or_servo(signal: str, name: str | None, limits: ActuatorLimits, vmap):
-    """Block applying ``vmap`` to the command, through a rate-limited servo if asked."""
+def _static_or_servo(signal: str, name: str | None, limits: ActuatorLimits, vmap,
+                     params: dict):
+    """Block applying ``vmap(u, params)`` to the command, through a rate-limited servo if asked.
+
+    The map's constants are python-control parameters (``params``), so a compiled
+    loop takes another dead-zone as new values (:mod:`hfvctl.tracing`).
+    """
     name = name or f"{signal}_actuator"
     inputs, outputs = [f"{signal}_cmd"], [signal]
     if math.isinf(limits.rate):
-        return ct.nlsys(None, lambda t, x, u, p: _clip(vmap(u), limits), name=name,
-                        inputs=inputs, outputs=outputs)
+        return ct.nlsys(None, lambda t, x, u, p: np.array([_clip(vmap(u[0], p), limits)]),
+                        name=name, inputs=inputs, outputs=outputs, params=params)
 
     def servo(t, x, u, p):
-        return np.minimum(np.maximum((u - x) / limits.tau, -limits.rate), limits.rate)
+        return np.array([np.minimum(np.maximum((u[0] - x[0]) / limits.tau, -limits.rate),
+                                    limits.rate)])
 
-    return ct.nlsys(servo, lambda t, x, u, p: _clip(vmap(x), limits), name=name,
-                    inputs=inputs, outputs=outputs, states=[f"{signal}_servo"])
+    return ct.nlsys(servo, lambda t, x, u, p: np.array([_clip(vmap(x[0], p), limits)]),
+                    name=name, inputs=inputs, outputs=outputs, states=[f"{signal}_servo"],
+                    params=params)
+
+
+def _unit_map(u, params):
+    return u
 
 
 def ideal_actuator(signal: str, limits: ActuatorLimits | None = None,
@@ -231,17 +247,31 @@ def ideal_actuator(signal: str, limits: ActuatorLimits | None = None,
     0.3
     """
     _check_signal(signal)
-    return _static_or_servo(signal, name, limits or ActuatorLimits(), lambda u: u)
+    return _static_or_servo(signal, name, limits or ActuatorLimits(), _unit_map, {})
+
+
+def _deadzone_map(key: str):
+    def vmap(u, params):
+        return deadzone(u, *params[key])
+
+    return vmap
 
 
 def deadzone_actuator(signal: str, params: DeadZoneParams | None = None,
                       limits: ActuatorLimits | None = None,
                       name: str | None = None) -> ct.NonlinearIOSystem:
-    """Dead-zone actuator, Eq. (3) (Case 1 settings of ``signal`` by default)."""
+    """Dead-zone actuator, Eq. (3) (Case 1 settings of ``signal`` by default).
+
+    Its breakpoints and slopes are the block's python-control parameter
+    ``<signal>_deadzone = (u_a, u_b, k_r, k_l)`` (named per signal: ``interconnect``
+    merges every block's parameters into one dict).
+    """
     _check_signal(signal)
     dz = CASE1_DEADZONE[signal] if params is None else params
-    return _static_or_servo(signal, name, limits or ActuatorLimits(),
-                            lambda u: deadzone(u, dz.u_a, dz.u_b, dz.k_r, dz.k_l))
+    values = (float(dz.u_a), float(dz.u_b), float(dz.k_r), float(dz.k_l))
+    key = f"{signal}_deadzone"
+    return _static_or_servo(signal, name, limits or ActuatorLimits(), _deadzone_map(key),
+                            {key: values})
 
 
 def hysteresis_actuator(signal: str, params: BoucWenParams | None = None,
@@ -252,22 +282,28 @@ def hysteresis_actuator(signal: str, params: BoucWenParams | None = None,
     States ``<u>_servo`` (the servo position, the hysteresis input) and
     ``<u>_ell`` (ℓ). No feed-through: the output depends on the states only.
     A rate limit in ``limits`` clips u̇; ``limits.tau`` is not used (the
-    servo time constant is ``params.tau``).
+    servo time constant is ``params.tau``). The block's python-control
+    parameter ``<signal>_bouc_wen = (a, b, c, omega, tau)`` holds the values a run may
+    change; the exponent n is structural.
     """
     _check_signal(signal)
     bw = CASE2_HYSTERESIS[signal] if params is None else params
     limits = limits or ActuatorLimits()
+    n = float(bw.n)
+    key = f"{signal}_bouc_wen"
 
     def updfcn(t, x, u, p):
-        return np.array(bouc_wen_rates(u[0], x[0], x[1], bw.tau, bw.c, bw.omega, bw.n,
-                                       limits.rate))
+        a, b, c, omega, tau = p[key]
+        return np.array(bouc_wen_rates(u[0], x[0], x[1], tau, c, omega, n, limits.rate))
 
     def outfcn(t, x, u, p):
-        return _clip(np.array([bouc_wen_output(x[0], x[1], bw.a, bw.b)]), limits)
+        a, b, c, omega, tau = p[key]
+        return np.array([_clip(bouc_wen_output(x[0], x[1], a, b), limits)])
 
+    values = (float(bw.a), float(bw.b), float(bw.c), float(bw.omega), float(bw.tau))
     return ct.nlsys(updfcn, outfcn, name=name or f"{signal}_actuator",
                     inputs=[f"{signal}_cmd"], outputs=[signal],
-                    states=[f"{signal}_servo", f"{signal}_ell"])
+                    states=[f"{signal}_servo", f"{signal}_ell"], params={key: values})
 
 
 @dataclass(frozen=True)

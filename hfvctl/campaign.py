@@ -227,6 +227,9 @@ def run_record(spec: CampaignSpec, task: tuple[int, str, str]) -> dict:
     second over [20 s, end] of δe_cmd, Φ_cmd, δe, Φ), ``chattering`` and its
     reason, solver figures, ``wall_time_s`` and the ``param.*`` values used.
     """
+    from hfvctl.integrate import prefer_jit
+
+    prefer_jit()  # a campaign process runs many loops of one structure: machine code pays
     run_index, case, controller = task
     sample = spec.sample(run_index, case)
     scenario = spec.scenario(run_index, case, controller, sample)

@@ -478,9 +478,9 @@ def cmd_campaign(args) -> int:
     if args.params:
         raise ValueError("campaign disperses the truth around HFVParams(); --params is not "
                          "supported here (give per-field dispersions in a --dispersion file)")
-    if args.backend != "fast":
-        raise ValueError("campaign runs on the fast backend; --backend interconnect is not "
-                         "supported here")
+    if args.backend not in ("compiled", "fast"):
+        raise ValueError("campaign runs on the compiled backend; --backend interconnect is "
+                         "not supported here")
     if args.workers < 1:
         raise ValueError(f"--workers must be >= 1, got {args.workers}")
     if args.sweep:
@@ -575,11 +575,13 @@ def _parser() -> argparse.ArgumentParser:
         d = (lambda v: v) if defaults else (lambda v: None)
         sp.add_argument("--preset", choices=list(PRESETS), default=d("tuned"))
         sp.add_argument("--t-final", type=_positive_float, default=d(200.0), help="horizon [s]")
-        sp.add_argument("--backend", choices=list(BACKENDS), default="fast",
-                        help="fast (AATC / CATC only; others run on interconnect)")
+        sp.add_argument("--backend", choices=list(BACKENDS) + ["fast"], default="compiled",
+                        help="compiled (the loop traced into CasADi; 'fast' is its old name) "
+                             "or interconnect (python-control's dynamics)")
         sp.add_argument("--method", choices=list(METHODS), default=None,
-                        help=f"integrator, default {SolverSettings().method} (CVODE-* via "
-                             "scikit-sundae, others solve_ivp)")
+                        help=f"integrator, default {SolverSettings().method} (CVODE-*: CasADi's "
+                             "CVODES on the compiled backend, scikit-sundae on interconnect; "
+                             "others solve_ivp)")
         sp.add_argument("--rtol", type=_positive_float, default=None,
                         help=f"relative tolerance, default {SolverSettings().rtol:g} "
                              "(range per method: see README)")

@@ -332,8 +332,10 @@ class ControllerConstants(NamedTuple):
     iota_floor: tuple
     n: tuple
     """Gain sign of each stage (h and θ stages: +1, their gains V and 1 are positive)."""
-    rate_form: float
-    iota_constant: float
+    rate_form: bool
+    """Structural: the altitude stage's rate form (a constant of the compiled graph)."""
+    iota_constant: bool
+    """Structural: constant ι (CATC) instead of the decaying law."""
     iota_num: float
     iota_offset: float
     iota0: float
@@ -342,8 +344,8 @@ class ControllerConstants(NamedTuple):
     alpha_ff: float
     ki: tuple = (0.0, 0.0, 0.0, 0.0, 0.0)
     """Linear integral gain of each stage."""
-    ff_scheduled: float = 0.0
-    """1: the feed-forward follows the trim schedule in (V_ref, h_ref)."""
+    ff_scheduled: bool = False
+    """Structural: the feed-forward follows the trim schedule in (V_ref, h_ref)."""
     ff_V0: float = 0.0
     """Centre of the schedule [ft/s]."""
     ff_h0: float = 0.0
@@ -359,6 +361,12 @@ class ControllerConstants(NamedTuple):
 _ZERO5 = (0.0, 0.0, 0.0, 0.0, 0.0)
 
 
+def _float_gains(g: StageGains) -> StageGains:
+    # every gain a float: a run-time parameter of the compiled loop, never a graph constant
+    return dataclasses.replace(g, **{f.name: float(getattr(g, f.name))
+                                     for f in dataclasses.fields(g)})
+
+
 def controller_constants(params: ControllerParams, signs: GainSigns,
                          feedforward: tuple[float, float, float] = (0.0, 0.0, 0.0),
                          schedule: tuple | None = None) -> ControllerConstants:
@@ -369,7 +377,7 @@ def controller_constants(params: ControllerParams, signs: GainSigns,
     only when the design asks for it (``feedforward`` and
     ``feedforward_schedule == "reference"``).
     """
-    st = [params.stage(s) for s in STAGES]
+    st = [_float_gains(params.stage(s)) for s in STAGES]
     ff = feedforward if params.feedforward else (0.0, 0.0, 0.0)
     scheduled = params.feedforward and params.feedforward_schedule == "reference"
     if scheduled and schedule is None:
@@ -380,12 +388,13 @@ def controller_constants(params: ControllerParams, signs: GainSigns,
         k=tuple(g.k for g in st), varsigma=tuple(g.varsigma for g in st),
         r=tuple(g.r for g in st), c=tuple(g.c for g in st),
         E=tuple(g.error_scale for g in st), iota_floor=tuple(g.iota_floor for g in st),
-        n=(signs.n_V, 1.0, signs.n_gamma, 1.0, signs.n_Q),
-        rate_form=1.0 if params.altitude_form == "rate" else 0.0,
-        iota_constant=1.0 if params.iota_law == "constant" else 0.0,
-        iota_num=params.iota_num, iota_offset=params.iota_offset, iota0=params.iota0,
+        n=(float(signs.n_V), 1.0, float(signs.n_gamma), 1.0, float(signs.n_Q)),
+        rate_form=params.altitude_form == "rate",
+        iota_constant=params.iota_law == "constant",
+        iota_num=float(params.iota_num), iota_offset=float(params.iota_offset),
+        iota0=float(params.iota0),
         Phi_ff=float(ff[0]), delta_e_ff=float(ff[1]), alpha_ff=float(ff[2]),
-        ki=tuple(float(g.ki) for g in st), ff_scheduled=1.0 if scheduled else 0.0,
+        ki=tuple(float(g.ki) for g in st), ff_scheduled=bool(scheduled),
         ff_V0=float(V0), ff_h0=float(h0), Phi_coef=tuple(float(v) for v in cP),
         delta_e_coef=tuple(float(v) for v in cd), alpha_coef=tuple(float(v) for v in ca))
 
@@ -557,16 +566,17 @@ def controller_block(params: ControllerParams, plant_params: HFVParams | None = 
     """
     if not isinstance(params, ControllerParams):
         raise ValueError(f"params must be a ControllerParams, got {type(params).__name__}")
-    C = resolve_controller(params, plant_params, trim)
+    # gains, signs and feed-forward are python-control parameters (``params["controller"]``):
+    # a compiled loop takes another design of the same structure as new values
+    def updfcn(t, x, u, params):
+        return np.array(controller_law(t, *u, x, params["controller"])[1])
 
-    def updfcn(t, x, u, _p):
-        return np.array(controller_law(t, *u, x, C)[1])
-
-    def outfcn(t, x, u, _p):
-        return np.array(controller_law(t, *u, x, C)[0])
+    def outfcn(t, x, u, params):
+        return np.array(controller_law(t, *u, x, params["controller"])[0])
 
     return ct.nlsys(updfcn, outfcn, name=name, states=list(CONTROLLER_STATES),
-                    inputs=list(CONTROLLER_INPUTS), outputs=list(CONTROLLER_OUTPUTS))
+                    inputs=list(CONTROLLER_INPUTS), outputs=list(CONTROLLER_OUTPUTS),
+                    params={"controller": resolve_controller(params, plant_params, trim)})
 
 
 def controller_initial_state(params: ControllerParams) -> np.ndarray:

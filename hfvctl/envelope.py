@@ -26,10 +26,21 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["Envelope", "smallest_margin", "ENVELOPE_STATES"]
+__all__ = ["Envelope", "smallest_margin", "margins", "ENVELOPE_STATES"]
 
 #: Closed-loop state labels the envelope reads (V, h, γ, θ of the plant block).
 ENVELOPE_STATES = ("hfv_V", "hfv_h", "hfv_gamma", "hfv_theta")
+
+
+def margins(x, iV, ih, ig, it, bounds):
+    """The five margins (α, V low, V high, h low, h high), each negative outside its bound.
+
+    Arithmetic and ``np.abs`` only, so it also takes CasADi symbols (the compiled
+    loop's envelope check, :mod:`hfvctl.integrate`).
+    """
+    alpha_max, V_min, V_max, h_min, h_max = bounds
+    return (alpha_max - np.abs(x[it] - x[ig]), x[iV] - V_min, V_max - x[iV], x[ih] - h_min,
+            h_max - x[ih])
 
 
 def smallest_margin(x, iV, ih, ig, it, bounds):
@@ -40,9 +51,7 @@ def smallest_margin(x, iV, ih, ig, it, bounds):
     for k in range(x.shape[0]):
         if not math.isfinite(x[k]):
             return -1.0
-    alpha_max, V_min, V_max, h_min, h_max = bounds
-    return min(alpha_max - abs(x[it] - x[ig]), x[iV] - V_min, V_max - x[iV], x[ih] - h_min,
-               h_max - x[ih])
+    return float(min(margins(x, iV, ih, ig, it, bounds)))
 
 
 @dataclass(frozen=True)

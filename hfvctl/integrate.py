@@ -187,7 +187,7 @@ class Integration:
     stats: dict = field(default_factory=dict)
 
 
-def integrate(problem: OdeProblem, x0: np.ndarray, t_eval: np.ndarray,
+def integrate(problem: OdeProblem | CompiledProblem, x0: np.ndarray, t_eval: np.ndarray,
               settings: SolverSettings, atol: np.ndarray | float | None = None,
               progress: Callable[[float, float], None] | None = None) -> Integration:
     """Integrate ``problem`` from ``x0`` at ``t_eval[0]`` and sample it at ``t_eval``.
@@ -229,10 +229,15 @@ def integrate(problem: OdeProblem, x0: np.ndarray, t_eval: np.ndarray,
     with warnings.catch_warnings():
         # overflow while a diverging run leaves the envelope is reported as the event
         warnings.simplefilter("ignore", RuntimeWarning)
-        if method in CVODE_METHODS:
-            out = _integrate_cvode(problem, x0, t_eval, settings, method, atol, progress)
+        if isinstance(problem, CompiledProblem) and method in CVODE_METHODS:
+            out = _integrate_cvodes(problem, x0, t_eval, settings, method, atol, progress)
         else:
-            out = _integrate_scipy(problem, x0, t_eval, settings, method, atol, progress)
+            if isinstance(problem, CompiledProblem):
+                problem = problem.ode_problem()
+            if method in CVODE_METHODS:
+                out = _integrate_cvode(problem, x0, t_eval, settings, method, atol, progress)
+            else:
+                out = _integrate_scipy(problem, x0, t_eval, settings, method, atol, progress)
     out.stats["method"] = method
     out.stats["wall_time_s"] = time.perf_counter() - start
     return out
@@ -394,3 +399,299 @@ def _integrate_scipy(problem, x0, t_eval, settings, method, atol, progress) -> I
              "root_calls": root_calls[0], "steps": max(step_calls[0] - 1, 0),
              "lu_decompositions": int(sol.nlu)}
     return Integration(sol.t, sol.y, status, message, event, stats)
+
+
+# --------------------------------------------------------------------------- compiled loops
+
+
+@dataclass(frozen=True)
+class CompiledProblem:
+    """A traced system (:func:`hfvctl.tracing.trace`) with this run's values.
+
+    CVODE methods integrate it with CasADi's CVODES (exact Jacobian, the graph
+    compiled once per structure); the scipy methods call the same compiled
+    function from Python (:meth:`ode_problem`).
+    """
+
+    traced: object
+    """:class:`hfvctl.tracing.TracedSystem`."""
+    params: np.ndarray
+    """Its parameter vector (:func:`hfvctl.tracing.parameter_values`)."""
+    T: np.ndarray
+    """Input grid times; inputs interpolate linearly on it (as python-control does)."""
+    U: np.ndarray
+    """Input values, shape ``(ninputs, T.size)``."""
+    envelope_indices: tuple[int, int, int, int] | None = None
+    """Positions of V, h, γ, θ in the state (:meth:`hfvctl.envelope.Envelope.indices`)."""
+    envelope_bounds: tuple[float, ...] | None = None
+    """:meth:`hfvctl.envelope.Envelope.bounds`."""
+    jit: bool | None = None
+    """Compile the graph to machine code (CasADi's JIT with gcc, ≈ 3 s per loop structure
+    and process, then ≈ 1.8× faster per run): ``None`` = if the process asked for it
+    (:func:`prefer_jit`: campaign workers and benchmarks do)."""
+
+    @property
+    def constant_inputs(self) -> bool:
+        return self.T.size == 2 and bool(np.all(self.U[:, 0] == self.U[:, 1]))
+
+    def inputs_on(self, t: np.ndarray) -> np.ndarray:
+        """Inputs at the times ``t`` (shape ``(ninputs, t.size)``), linear on the grid."""
+        return np.array([np.interp(t, self.T, row) for row in self.U]).reshape(
+            self.U.shape[0], np.size(t))
+
+    def use_jit(self) -> bool:
+        """Whether this run compiles its graph to machine code (see :attr:`jit`)."""
+        if not self.constant_inputs:  # the input grid is baked in: one build per run
+            return False
+        return _JIT_PREFERRED[0] if self.jit is None else bool(self.jit)
+
+    def inputs_at(self, t: float) -> np.ndarray:
+        T, U = self.T, self.U
+        k = min(max(int(np.searchsorted(T, t)), 1), T.size - 1)
+        w = (t - T[k - 1]) / (T[k] - T[k - 1])
+        return U[:, k - 1] * (1.0 - w) + U[:, k] * w
+
+    def ode_problem(self) -> OdeProblem:
+        """The same function called from Python (scipy methods, scikit-sundae root location)."""
+        from hfvctl.envelope import smallest_margin
+
+        fns = _python_functions(self.traced)
+        f, jac_fn = fns
+        p = self.params
+
+        def rhs(t, x):
+            return np.asarray(f(t, x, self.inputs_at(t), p)).ravel()
+
+        def rhs_into(t, x, out):
+            out[:] = np.asarray(f(t, x, self.inputs_at(t), p)).ravel()
+
+        def jac(t, x):
+            return np.asarray(jac_fn(t, x, self.inputs_at(t), p))
+
+        margin = None
+        if self.envelope_indices is not None:
+            idx, bounds = self.envelope_indices, self.envelope_bounds
+
+            def margin(t, x):
+                return smallest_margin(x, *idx, bounds)
+
+        return OdeProblem(rhs=rhs, rhs_into=rhs_into, jac=jac, margin=margin)
+
+
+_PYFUNCS: dict = {}
+
+
+def _python_functions(traced):
+    """ẋ and its exact Jacobian as CasADi functions with numpy in and out."""
+    key = id(traced.function)
+    if key not in _PYFUNCS:
+        from hfvctl.tracing import casadi_module
+
+        ca = casadi_module()
+        F = traced.function
+        t = ca.SX.sym("t")
+        x = ca.SX.sym("x", traced.nstates)
+        u = ca.SX.sym("u", F.size1_in(2))
+        p = ca.SX.sym("p", F.size1_in(3))
+        dx = F(t, x, u, p)[0]
+        f = ca.Function("f", [t, x, u, p], [dx])
+        J = ca.Function("J", [t, x, u, p], [ca.densify(ca.jacobian(dx, x))])
+        _PYFUNCS[key] = (_numpy_call(f), _numpy_call(J))
+    return _PYFUNCS[key]
+
+
+def _numpy_call(fn):
+    def call(*args):
+        return fn(*args).full()
+
+    return call
+
+
+_JIT_PREFERRED = [False]
+
+
+def prefer_jit(value: bool = True) -> None:
+    """Let this process compile loops to machine code when it will run many of them.
+
+    Campaign workers call it: gcc's few seconds per loop structure pay back after
+    tens of runs; a single ``hfvctl simulate`` does not (README, Performance).
+    """
+    _JIT_PREFERRED[0] = bool(value)
+
+
+# output samples per CasADi call: between calls hfvctl checks the envelope, Ctrl-C and
+# progress; the restarts cost < 2 % of the steps (README, Performance)
+_CHUNK_SECONDS = 5.0
+_INTEGRATORS: dict = {}
+
+
+def _grid_key(tau: np.ndarray) -> bytes:
+    return np.round(tau, 12).tobytes()
+
+
+def _build_integrator(problem: CompiledProblem, tau: np.ndarray, settings: SolverSettings,
+                      method: str, scale: np.ndarray, abstol: float, constant: bool,
+                      jit: bool = False):
+    """CVODES over the relative grid ``tau`` (first point 0): ``F(x0=z0, p=[params, u, t0])``."""
+    from hfvctl.tracing import casadi_module
+
+    ca = casadi_module()
+    tr = problem.traced
+    n, nu, npar = tr.nstates, problem.U.shape[0], tr.nparams
+    tau_s = ca.SX.sym("tau")
+    z = ca.SX.sym("z", n)
+    P = ca.SX.sym("P", npar + (nu if constant else 0) + 1)
+    t = P[-1] + tau_s
+    S = ca.DM(scale)
+    x = S * z
+    if constant:
+        u = P[npar:npar + nu]
+    else:  # the input grid baked into the graph (one integrator per run)
+        interp = ca.interpolant("inputs", "linear", [problem.T], problem.U.T.ravel())
+        u = interp(t)
+    dx, _ = tr.function(t, x, u, P[:npar])
+    dae = {"t": tau_s, "x": z, "p": P, "ode": dx / S}
+    if problem.envelope_indices is not None:
+        from hfvctl.envelope import margins
+
+        xs = [x[i] for i in range(n)]
+        m = margins(xs, *problem.envelope_indices, problem.envelope_bounds)
+        smallest = ca.fmin(ca.fmin(ca.fmin(m[0], m[1]), ca.fmin(m[2], m[3])), m[4])
+        dae["quad"] = ca.fmax(-smallest, 0.0)  # > 0 after any excursion: checked per chunk
+    opts = {"reltol": settings.rtol, "abstol": abstol,
+            "max_num_steps": _CVODE_MAX_STEPS_PER_SAMPLE * (tau.size - 1),
+            "linear_multistep_method": method.split("-", 1)[1].lower(),
+            "quad_err_con": False, "print_stats": False,
+            "disable_internal_warnings": True}
+    if settings.max_step != math.inf:
+        opts["max_step_size"] = settings.max_step
+    if jit:
+        return _jit_build(lambda o: ca.integrator("cvodes_loop", "cvodes", dae, 0.0,
+                                                  list(tau[1:]), o), opts)
+    return ca.integrator("cvodes_loop", "cvodes", dae, 0.0, list(tau[1:]), opts)
+
+
+_JIT_FOLDER: list = []
+
+
+def _jit_build(make, opts: dict):
+    """``make(opts)`` with CasADi's JIT, its files in this process's own temporary folder."""
+    import atexit
+    import os
+    import shutil
+    import tempfile
+
+    if not _JIT_FOLDER:
+        _JIT_FOLDER.append(tempfile.mkdtemp(prefix="hfvctl_jit_"))
+        atexit.register(shutil.rmtree, _JIT_FOLDER[0], True)
+    folder = _JIT_FOLDER[0]
+    cwd = os.getcwd()
+    try:
+        os.chdir(folder)  # casadi writes the generated source into the working directory
+        return make({**opts, "jit": True, "compiler": "shell", "jit_cleanup": False,
+                     "jit_options": {"flags": ["-O2"], "directory": folder + os.sep,
+                                                   "cleanup": False}})
+    finally:
+        os.chdir(cwd)
+
+
+def _integrator(problem, tau, settings, method, scale, abstol, jit):
+    constant = problem.constant_inputs
+    key = (problem.traced.key or id(problem.traced), _grid_key(tau), settings, method,
+           scale.tobytes(), abstol, problem.envelope_indices, problem.envelope_bounds,
+           problem.U.shape[0], jit)
+    if constant and problem.traced.key is not None and key in _INTEGRATORS:
+        return _INTEGRATORS[key]
+    F = _build_integrator(problem, tau, settings, method, scale, abstol, constant, jit)
+    if constant and problem.traced.key is not None:
+        _INTEGRATORS[key] = F
+    return F
+
+
+def _chunks(t_eval: np.ndarray) -> list[tuple[int, int]]:
+    """Sample index ranges [i0, i1] per CasADi call, about _CHUNK_SECONDS each.
+
+    Chunks of equal length share one integrator (and one JIT build): the length
+    divides the number of intervals where a divisor near the target exists.
+    """
+    dt = float(np.median(np.diff(t_eval))) if t_eval.size > 1 else 1.0
+    intervals = t_eval.size - 1
+    target = max(1, int(round(_CHUNK_SECONDS / dt)))
+    k = next((d for d in range(target, max(1, target // 2) - 1, -1) if intervals % d == 0),
+             target)
+    bounds = list(range(0, intervals, k)) + [intervals]
+    return list(zip(bounds[:-1], bounds[1:]))
+
+
+def _integrate_cvodes(problem: CompiledProblem, x0, t_eval, settings, method, atol,
+                      progress) -> Integration:
+    """CasADi CVODES per chunk of samples; the envelope and failures finish on scikit-sundae."""
+    n = x0.size
+    atol = np.broadcast_to(np.asarray(atol, dtype=float), (n,)).copy()
+    abstol = float(np.min(atol))
+    # CasADi's CVODES takes one abstol: integrate z = x / S, S_i = atol_i / abstol (the same
+    # weighted error norm as per-state tolerances)
+    scale = atol / abstol
+    constant = problem.constant_inputs
+    xs = np.empty((t_eval.size, n))
+    xs[0] = x0
+    report = _Progress(progress, float(t_eval[-1]))
+    stats = {"rhs_calls": 0, "jacobians": 0, "steps": 0, "root_calls": 0, "chunks": 0,
+             "fallback_samples": 0, "engine": "casadi-cvodes"}
+    status, message, event, k_done = "ok", "reached t_final", None, 0
+    u_const = problem.U[:, 0] if constant else np.zeros(0)
+    chunks = _chunks(t_eval)
+    full = chunks[0][1] - chunks[0][0]
+    jit = problem.use_jit()
+    stats["jit"] = jit
+    dt = float(t_eval[1] - t_eval[0])
+    with _CtrlC() as ctrl_c:
+        for i0, i1 in chunks:
+            t0 = float(t_eval[i0])
+            tau = t_eval[i0:i1 + 1] - t0
+            uniform = i1 - i0 == full and np.allclose(tau, np.arange(full + 1) * dt, rtol=0,
+                                                      atol=1e-9 * max(1.0, tau[-1]))
+            if uniform:  # one canonical grid, so every chunk reuses the same integrator
+                tau = np.arange(full + 1) * dt
+            F = _integrator(problem, tau, settings, method, scale, abstol, jit and uniform)
+            P = np.concatenate([problem.params, u_const, [t0]])
+            crossed_at = None
+            try:
+                res = F(x0=xs[i0] / scale, p=P)
+                X = np.array(res["xf"]) * scale[:, None]
+                st = F.stats()
+                stats["chunks"] += 1
+                stats["rhs_calls"] += int(st.get("nfevals", 0))
+                stats["jacobians"] += int(st.get("nlinsetups", 0))
+                stats["steps"] += int(st.get("nsteps", 0))
+                finite = np.all(np.isfinite(X), axis=0)
+                bad = ~finite
+                if "qf" in res:
+                    bad |= np.asarray(res["qf"]).ravel() > 0.0
+                if np.any(bad):
+                    crossed_at = int(np.argmax(bad))  # first sample after the excursion
+                    xs[i0 + 1:i0 + 1 + crossed_at] = X[:, :crossed_at].T
+                else:
+                    xs[i0 + 1:i1 + 1] = X.T
+            except RuntimeError:  # CVODES gave up inside this chunk: locate it on the root path
+                crossed_at = 0
+            if crossed_at is not None:
+                j0 = i0 + crossed_at
+                sub = _integrate_cvode(problem.ode_problem(), xs[j0], t_eval[j0:i1 + 1],
+                                       settings, method, atol, None)
+                stats["fallback_samples"] += int(sub.t.size)
+                stats["root_calls"] += sub.stats.get("root_calls", 0)
+                stats["rhs_calls"] += sub.stats.get("rhs_calls", 0)
+                xs[j0:j0 + sub.t.size] = sub.x.T
+                if sub.status != "ok":
+                    status, message, event = sub.status, sub.message, sub.event
+                    k_done = j0 + sub.t.size
+                    break
+            k_done = i1 + 1
+            report(t_eval[i1])
+            if ctrl_c.pressed:
+                status, message = "interrupted", "interrupted"
+                break
+    stats["rhs_evaluations"] = stats["rhs_calls"] + stats["jacobians"] * n
+    return Integration(t_eval[:k_done].copy(), xs[:k_done].T.copy(), status, message, event,
+                       stats)

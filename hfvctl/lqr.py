@@ -477,7 +477,9 @@ def lqr_controller(design: LQRDesign | None = None, name: str = "controller",
     def law(x, u):
         V, h, gamma, theta, Q, V_ref, h_ref, h_ref_dot = u
         if climb:
-            gamma_ref = math.asin(min(1.0, max(-1.0, h_ref_dot / max(V_ref, V_GUARD))))
+            # numpy on scalars, not math.asin / min / max: the block traces (hfvctl.tracing)
+            gamma_ref = np.arcsin(np.minimum(1.0, np.maximum(-1.0, h_ref_dot
+                                                             / np.maximum(V_ref, V_GUARD))))
         else:
             gamma_ref = gamma_star
         e_V, e_h = V - V_ref, h - h_ref

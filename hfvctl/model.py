@@ -81,8 +81,12 @@ class PlantConstants(NamedTuple):
 
 
 def plant_constants(params: HFVParams) -> PlantConstants:
-    """Return the float-only mirror of ``params``."""
-    return PlantConstants(**{n: getattr(params, n) for n in PlantConstants._fields})
+    """Return the float-only mirror of ``params`` (every value a float: a run-time parameter
+    of the compiled loop, :mod:`hfvctl.tracing`)."""
+    def as_float(v):
+        return tuple(float(b) for b in v) if isinstance(v, (tuple, list)) else float(v)
+
+    return PlantConstants(**{n: as_float(getattr(params, n)) for n in PlantConstants._fields})
 
 
 def _exp(x):

@@ -68,15 +68,17 @@ def hfv_plant(params: HFVParams | None = None, name: str = "hfv",
     params = HFVParams() if params is None else params
     if not isinstance(params, HFVParams):
         raise ValueError(f"params must be an HFVParams, got {type(params).__name__}")
-    p = plant_constants(params)
     inputs = INPUT_NAMES + (DISTURBANCE_NAMES if disturbance_inputs else ())
 
-    def updfcn(t, x, u, _params):
+    # the model's constants are python-control parameters (``params["hfv"]``), so a compiled
+    # loop takes another vehicle as new parameter values (hfvctl.tracing)
+    def updfcn(t, x, u, params):
         d = (u[2], u[3], u[4]) if disturbance_inputs else (0.0, 0.0, 0.0)
-        return np.array(plant_derivatives(*x, u[0], u[1], *d, p))
+        return np.array(plant_derivatives(*x, u[0], u[1], *d, params["hfv"]))
 
-    def outfcn(t, x, u, _params):
-        return plant_outputs(x, u, p)
+    def outfcn(t, x, u, params):
+        return plant_outputs(x, u, params["hfv"])
 
     return ct.nlsys(updfcn, outfcn, name=name, states=list(STATE_NAMES),
-                    inputs=list(inputs), outputs=list(PLANT_OUTPUTS))
+                    inputs=list(inputs), outputs=list(PLANT_OUTPUTS),
+                    params={"hfv": plant_constants(params)})

@@ -1,17 +1,21 @@
 """The paper's scenarios and running them, with divergence detection.
 
 A :class:`Scenario` is a typed description of one run (actuator case,
-controller, preset, horizon, commands, solver). :func:`run` integrates it on
-one of two backends that share every equation:
+controller, preset, horizon, commands, solver). :func:`run` integrates the
+system that :meth:`hfvctl.closedloop.ClosedLoopSpec.build` returns, on one of
+two backends:
 
+``compiled`` (default)
+    that system traced into one CasADi function (:mod:`hfvctl.tracing`;
+    built once per loop structure, run-to-run values are parameters) and
+    integrated by CasADi's CVODES with its exact Jacobian; the scipy methods
+    call the same compiled function. A loop with a block that does not trace
+    runs on ``interconnect`` instead, with one :class:`UntraceableWarning`.
 ``interconnect``
-    the python-control model: the ``dynamics`` of the system of
-    :func:`hfvctl.closedloop.build_closed_loop`;
-``fast``
-    the same blocks fused into one right-hand side (:mod:`hfvctl.fast`).
+    python-control's own ``dynamics`` of that system (scikit-sundae CVODE or
+    :func:`scipy.integrate.solve_ivp`): the reference path, for any block.
 
-Both hand a right-hand side to :func:`hfvctl.integrate.integrate` (CVODE or
-:func:`scipy.integrate.solve_ivp`, :class:`SolverSettings`) and return a
+``fast`` is accepted as the old name of ``compiled``. Both return a
 :class:`SimulationResult`. A run that leaves the physical envelope
 (:class:`Envelope`) or whose solver fails stops there and says when and
 which signal; its time histories up to that point are kept.
@@ -43,6 +47,7 @@ from hfvctl.disturbances import Disturbances
 from hfvctl.envelope import Envelope
 from hfvctl.integrate import (
     METHODS,
+    CompiledProblem,
     Integration,
     OdeProblem,
     SolverSettings,
@@ -54,9 +59,15 @@ from hfvctl.params import HFVParams
 from hfvctl.trim import NoTrimError
 
 __all__ = ["SolverSettings", "Envelope", "Scenario", "SimulationResult", "run", "BACKENDS",
-           "METHODS", "SimulationDiverged"]
+           "METHODS", "SimulationDiverged", "UntraceableWarning"]
 
-BACKENDS = ("interconnect", "fast")
+BACKENDS = ("compiled", "interconnect")
+#: Old backend names still accepted, and what they mean now.
+BACKEND_ALIASES = {"fast": "compiled"}
+
+
+class UntraceableWarning(UserWarning):
+    """A loop with a block that does not trace runs on python-control's ``dynamics``."""
 
 
 @dataclass(frozen=True)
@@ -332,37 +343,76 @@ def _interconnect_problem(spec: ClosedLoopSpec, T_in: np.ndarray, U: np.ndarray,
     return problem, sys, labels, outputs, tuple(sys.output_labels), {"engine": "python-control"}
 
 
-def _fused_problem(spec: ClosedLoopSpec, T_in: np.ndarray, U: np.ndarray, envelope: Envelope,
-                   engine: str):
-    from hfvctl.fast import fuse
+_VERIFIED: set = set()
 
-    sys = spec.build()  # for the state layout and initial state only
-    loop = fuse(spec, (T_in, U), engine, envelope=envelope)
-    problem = OdeProblem(rhs=loop.rhs, rhs_into=loop.rhs_into, jac=loop.jac,
-                         margin=loop.margin, vectorized=loop.vectorized)
+
+def _compiled_problem(spec: ClosedLoopSpec, T_in: np.ndarray, U: np.ndarray,
+                      envelope: Envelope, x0_of):
+    """The system traced (once per structure) with this run's parameter values, or ``None``."""
+    import warnings
+
+    from hfvctl.tracing import UntraceableBlock, parameter_values, trace, verify
+
+    sys = spec.build()
+    labels = tuple(sys.state_labels)
+    try:
+        traced = trace(sys)
+        if traced.key is None or traced.key not in _VERIFIED:
+            # a block that traced but computes something else on symbols is caught here
+            verify(traced, sys, 0.0, x0_of(sys), U[:, 0])
+            if traced.key is not None:
+                _VERIFIED.add(traced.key)
+    except UntraceableBlock as exc:
+        warnings.warn(f"{exc}; this loop runs on python-control's dynamics (slower): see "
+                      "hfvctl.tracing for what a block may do", UntraceableWarning, stacklevel=3)
+        return None
+    problem = CompiledProblem(traced, parameter_values(sys), T_in, U, envelope.indices(labels),
+                              envelope.bounds())
 
     def outputs(t, x):
-        return loop.outputs(t, x) if t.size else np.zeros((len(loop.output_labels), 0))
+        if not t.size:
+            return np.zeros((len(traced.output_labels), 0))
+        y = _mapped_outputs(traced, t.size, problem.use_jit())
+        return y(t[None, :], x, problem.inputs_on(t), problem.params).full()
 
-    return problem, sys, tuple(sys.state_labels), outputs, loop.output_labels, {
-        "engine": loop.engine}
+    return problem, sys, labels, outputs, tuple(sys.output_labels), {"engine": "casadi"}
 
 
-def run(scenario: Scenario, backend: str = "fast",
-        progress: Callable[[float, float], None] | None = None,
-        engine: str = "auto") -> SimulationResult:
-    """Integrate ``scenario`` on ``backend`` (``fast`` or ``interconnect``).
+_MAPPED: dict = {}
+
+
+def _mapped_outputs(traced, n: int, jit: bool):
+    """The outputs over ``n`` samples at once (compiled to machine code with ``jit``)."""
+    key = (id(traced.function), n, jit)
+    if key not in _MAPPED:
+        from hfvctl.integrate import _jit_build
+        from hfvctl.tracing import casadi_module
+
+        ca = casadi_module()
+        F = traced.function
+        args = [ca.SX.sym(nm, F.size1_in(i)) for i, nm in enumerate(("t", "x", "u", "p"))]
+        if jit:  # one compiled output function, looped over the samples by CasADi
+            y = _jit_build(lambda o: ca.Function("y", args, [F(*args)[1]], o), {})
+        else:
+            y = ca.Function("y", args, [F(*args)[1]])
+        if len(_MAPPED) > 64:
+            _MAPPED.clear()
+        _MAPPED[key] = y.map(n)
+    return _MAPPED[key]
+
+
+def run(scenario: Scenario, backend: str = "compiled",
+        progress: Callable[[float, float], None] | None = None) -> SimulationResult:
+    """Integrate ``scenario`` on ``backend`` (``compiled`` or ``interconnect``).
 
     Parameters
     ----------
     scenario : Scenario
     backend : str
-        ``fast`` (fused right-hand side) or ``interconnect`` (the
-        python-control system's ``dynamics``).
+        ``compiled`` (the loop traced into CasADi; ``fast`` is its old name)
+        or ``interconnect`` (the python-control system's ``dynamics``).
     progress : callable, optional
         Called as ``progress(t, t_final)`` about once per wall-clock second.
-    engine : str
-        Fast backend only: ``numpy``, ``numba`` or ``auto`` (:func:`hfvctl.fast.fuse`).
 
     Returns
     -------
@@ -371,6 +421,7 @@ def run(scenario: Scenario, backend: str = "fast",
         diverged keeps its history up to the event. ``solver_stats`` holds
         the integrator's figures (:func:`hfvctl.integrate.integrate`).
     """
+    backend = BACKEND_ALIASES.get(backend, backend)
     if backend not in BACKENDS:
         raise ValueError(f"unknown backend {backend!r}; expected one of {BACKENDS}")
     if not isinstance(scenario, Scenario):
@@ -382,15 +433,17 @@ def run(scenario: Scenario, backend: str = "fast",
     except NoTrimError as exc:  # a dispersed vehicle that cannot fly here: a result, not a crash
         return _no_trim(scenario, backend, str(exc), start)
     T_in, U = scenario.input_grid()
-    if spec.custom:  # the fused path compiles AATC / CATC and the case's actuators only
-        backend = "interconnect"
-    if backend == "interconnect":
-        problem, sys, labels, outputs, out_labels, extra = _interconnect_problem(
-            spec, T_in, U, scenario.envelope)
-    else:
-        problem, sys, labels, outputs, out_labels, extra = _fused_problem(
-            spec, T_in, U, scenario.envelope, engine)
-    x0 = spec.initial_state(sys, commands=(scenario.V_c, scenario.h_c))
+    commands = (scenario.V_c, scenario.h_c)
+    built = None
+    if backend == "compiled":
+        built = _compiled_problem(spec, T_in, U, scenario.envelope,
+                                  lambda sys: spec.initial_state(sys, commands=commands))
+        if built is None:
+            backend = "interconnect"
+    if built is None:
+        built = _interconnect_problem(spec, T_in, U, scenario.envelope)
+    problem, sys, labels, outputs, out_labels, extra = built
+    x0 = spec.initial_state(sys, commands=commands)
     s = scenario.solver
     integ = integrate(problem, x0, scenario.output_grid(), s, atol=s.atol_for(labels),
                       progress=progress)

@@ -32,12 +32,11 @@ def comparison_scenarios(cases: Sequence[str] = ACTUATOR_CASES,
 
 
 def _run_one(args):
-    scenario, backend, engine = args
-    return run(scenario, backend=backend, engine=engine)
+    scenario, backend = args
+    return run(scenario, backend=backend)
 
 
-def run_many(scenarios: Sequence[Scenario], backend: str = "fast", jobs: int = 1,
-             engine: str = "auto",
+def run_many(scenarios: Sequence[Scenario], backend: str = "compiled", jobs: int = 1,
              on_done: Callable[[int, int, SimulationResult], None] | None = None
              ) -> list[SimulationResult]:
     """Run scenarios, ``jobs`` at a time in worker processes; results in input order.
@@ -62,9 +61,9 @@ def run_many(scenarios: Sequence[Scenario], backend: str = "fast", jobs: int = 1
 
     if jobs == 1 or len(scenarios) == 1:
         for k, s in enumerate(scenarios):
-            take(k, run(s, backend=backend, engine=engine))
+            take(k, run(s, backend=backend))
         return results
-    done_runs = imap_unordered(_indexed, enumerate((s, backend, engine) for s in scenarios),
+    done_runs = imap_unordered(_indexed, enumerate((s, backend) for s in scenarios),
                                jobs)
     try:
         for k, res in done_runs:
@@ -82,11 +81,11 @@ def _indexed(item):
 def run_comparison(cases: Sequence[str] = ACTUATOR_CASES,
                    controllers: Sequence[str] = CONTROLLERS, preset: str = "tuned",
                    t_final: float = 200.0, solver: SolverSettings | None = None,
-                   backend: str = "fast", jobs: int = 1, engine: str = "auto",
-                   on_done=None, **fields) -> dict[str, dict[str, SimulationResult]]:
+                   backend: str = "compiled", jobs: int = 1, on_done=None, **fields
+                   ) -> dict[str, dict[str, SimulationResult]]:
     """Run the comparison; ``{case: {controller: SimulationResult}}``."""
     scenarios = comparison_scenarios(cases, controllers, preset, t_final, solver, **fields)
-    flat = run_many(scenarios, backend, jobs, engine, on_done)
+    flat = run_many(scenarios, backend, jobs, on_done)
     out: dict[str, dict[str, SimulationResult]] = {}
     for s, r in zip(scenarios, flat):
         out.setdefault(s.case, {})[s.controller] = r

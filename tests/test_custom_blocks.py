@@ -31,11 +31,13 @@ def _userblocks_importable(monkeypatch):
     monkeypatch.syspath_prepend(USER)
 
 
-def test_a_rebuilt_aatc_passed_as_your_own_block_gives_the_same_histories():
+@pytest.mark.parametrize("backend", ["compiled", "interconnect"])
+def test_a_rebuilt_aatc_passed_as_your_own_block_gives_the_same_histories(backend):
     sc = Scenario(case="hysteresis", t_final=30.0)
-    builtin = run(sc, backend="interconnect")
-    mine = run(sc.replace(controller="userblocks.blocks:aatc_again"))
-    assert mine.backend == "interconnect" and mine.ok and builtin.ok
+    builtin = run(sc, backend=backend)
+    mine = run(sc.replace(controller="userblocks.blocks:aatc_again"), backend=backend)
+    # a block of your own that follows the tracing contract is compiled like the built-ins
+    assert mine.backend == builtin.backend == backend and mine.ok and builtin.ok
     for name in ("e_V", "e_h", "delta_e_cmd", "Phi_cmd"):
         span = np.ptp(builtin[name])
         assert span > 0
@@ -68,7 +70,7 @@ def test_each_external_input_of_a_custom_loop_moves_the_output_it_should(control
 def test_your_own_actuator_block_runs_and_is_used():
     sc = Scenario(t_final=5.0, actuator_blocks={"delta_e": "userblocks.blocks:lagged_actuator"})
     r = run(sc)
-    assert r.ok and r.backend == "interconnect"
+    assert r.ok and r.backend == "compiled"   # it follows the tracing contract
     assert "delta_e_actuator_x" in r.state_labels
     # it starts at the first command (trimmed), then lags it
     assert r["delta_e"][0] == r["delta_e_cmd"][0]

@@ -25,11 +25,11 @@ def _filter_step(t):
 @pytest.fixture(scope="module")
 def short_runs():
     sc = Scenario(case="ideal", controller="aatc", preset="tuned", t_final=20.0)
-    return {b: run(sc, backend=b) for b in ("fast", "interconnect")}
+    return {b: run(sc, backend=b) for b in ("compiled", "interconnect")}
 
 
 def test_short_run_backends_agree(short_runs):
-    fast, ic = short_runs["fast"], short_runs["interconnect"]
+    fast, ic = short_runs["compiled"], short_runs["interconnect"]
     assert fast.status == ic.status == "ok"
     np.testing.assert_array_equal(fast.t, ic.t)   # same sample grid (20 Hz)
     for name in ("e_V", "e_h", "delta_e"):
@@ -42,7 +42,7 @@ def test_short_run_backends_agree(short_runs):
 
 
 def test_short_run_climbs_toward_the_commands(short_runs):
-    r = short_runs["fast"]
+    r = short_runs["compiled"]
     assert r.t[-1] == 20.0
     # the reference filters are linear: V_ref(t) = V0 + 300 s(t), s the step
     # response (hand formula). Solver rtol 1e-8 / atol 1e-7 on these states over
@@ -70,7 +70,7 @@ def test_short_run_climbs_toward_the_commands(short_runs):
     assert np.max(np.abs(r["e_h"] - (r["h"] - r["h_ref"]))) < 1e-8
 
 
-@pytest.mark.parametrize("backend", ["fast", "interconnect"])
+@pytest.mark.parametrize("backend", ["compiled", "interconnect"])
 def test_paper_preset_diverges_and_says_so(backend):
     r = run(Scenario(preset="paper", case="ideal", t_final=20.0), backend=backend)
     assert r.status == "diverged" and not r.ok

@@ -58,11 +58,18 @@ DIST = Disturbances(d_V=Sinusoid(amplitude=0.5, frequency=0.05),
                     d_Q=BandLimitedNoise(rms=1e-3, cutoff=0.5))
 
 
-def test_disturbance_profiles_drive_both_backends_identically():
+def test_disturbance_profiles_drive_both_backends_alike():
     sc = Scenario(case="hysteresis", t_final=8.0, disturbances=DIST, seed=3)
-    a, b = run(sc, backend="fast"), run(sc, backend="interconnect")
-    assert a.ok and b.ok
-    np.testing.assert_array_equal(a.states, b.states)
+    a, b = run(sc, backend="compiled"), run(sc, backend="interconnect")
+    calm = run(sc.replace(disturbances=None))
+    assert a.ok and b.ok and calm.ok
+    # the backends integrate the same equations with different CVODEs (CasADi's with the
+    # exact Jacobian, scikit-sundae's with difference quotients) at rtol 1e-8: they agree
+    # to 1e-4 of each history's span, while the disturbances move every history by far more
+    for name in ("e_V", "e_h", "gamma", "Q", "delta_e_cmd"):
+        span = np.ptp(b[name])
+        assert np.max(np.abs(a[name] - b[name])) <= 1e-4 * span, name
+        assert np.max(np.abs(b[name] - calm[name])) >= 0.05 * span, name
     # the inputs the run saw are the profiles on the grid (plus the constants, zero here)
     T, U = sc.input_grid()
     np.testing.assert_array_equal(U[2], DIST.d_V.values(T))
