@@ -609,19 +609,24 @@ def _rel(a: np.ndarray, b: np.ndarray) -> float:
 def verify(traced: TracedSystem, sys, t: float, x, u, tol: float = 1e-9) -> float:
     """Largest relative difference of the traced ẋ, y from ``sys.dynamics`` / ``sys.output``.
 
-    Raises ``UntraceableBlock`` if it exceeds ``tol``: a block that traced but
-    computes something else on symbols (for example a branch on
-    ``isinstance(x, float)``).
+    Checked at ``(t, x, u)`` and at a nearby point (every state moved by up to 0.1 %, unevenly,
+    so that errors that vanish at a trim show). Raises ``UntraceableBlock`` if it exceeds
+    ``tol``: a block that traced but computes something else on symbols (for
+    example a branch on ``isinstance(x, float)``).
     """
     p = parameter_values(sys)
     x = np.asarray(x, dtype=float)
     u = np.asarray(u, dtype=float)
-    with np.errstate(all="ignore"):
-        d_ref = np.asarray(sys.dynamics(t, x, u), dtype=float)
-        y_ref = np.asarray(sys.output(t, x, u), dtype=float)
-    err = max(_rel(traced.dynamics(t, x, u, p), d_ref), _rel(traced.output(t, x, u, p), y_ref))
+    err = 0.0
+    # a fixed, uneven nudge: differences of states (V − V_ref) must move too
+    nudge = 1e-3 * np.sin(np.arange(1.0, x.size + 1.0))
+    for xk in (x, x * (1.0 + nudge) + 0.1 * nudge):
+        with np.errstate(all="ignore"):
+            d_ref = np.asarray(sys.dynamics(t, xk, u), dtype=float)
+            y_ref = np.asarray(sys.output(t, xk, u), dtype=float)
+        err = max(err, _rel(traced.dynamics(t, xk, u, p), d_ref),
+                  _rel(traced.output(t, xk, u, p), y_ref))
     if not math.isfinite(err) or err > tol:
         raise UntraceableBlock(sys.name, f"the traced function differs from the system's own "
-                               f"dynamics by {err:.2g} (relative) at the initial state")
+                               f"dynamics by {err:.2g} (relative) near the initial state")
     return err
-
