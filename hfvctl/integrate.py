@@ -1,18 +1,28 @@
 """Integrate a right-hand side on an output grid, with a terminal envelope root and progress.
 
 One interface for every method, so the backends (:mod:`hfvctl.scenarios`)
-only build a right-hand side and package the result:
+only build a problem and package the result. A problem is either a
+:class:`CompiledProblem` (a loop traced into CasADi, :mod:`hfvctl.tracing`)
+or an :class:`OdeProblem` (Python callables: python-control's ``dynamics``).
 
 ``CVODE-Adams``, ``CVODE-BDF``
-    SUNDIALS CVODE through scikit-sundae (``sksundae``). The right-hand side
-    writes into CVODE's own output array (``OdeProblem.rhs_into``); the
-    Newton iteration uses CVODE's internal difference-quotient Jacobian
-    (measured: fewer steps than hfvctl's fixed-step finite differences, see
-    the README); the envelope is a CVODE root function.
+    On a :class:`CompiledProblem`: CasADi's CVODES with the graph's exact
+    Jacobian, per-state absolute tolerances by scaling the state, one call
+    per chunk of about 5 s of samples (Ctrl-C, progress and the envelope are
+    checked between chunks; an excursion is seen by a quadrature of the
+    negative envelope margin). A chunk that leaves the envelope or where
+    CVODES fails is finished on the path below (scikit-sundae with a root
+    function), so the crossing is located exactly and the history up to it
+    is kept. On an :class:`OdeProblem`: SUNDIALS CVODE through scikit-sundae;
+    the right-hand side writes into CVODE's array (``OdeProblem.rhs_into``),
+    the Newton iteration uses CVODE's difference-quotient Jacobian, the
+    envelope is a CVODE root function.
 ``LSODA``, ``BDF``, ``Radau``, ``RK45``, ``DOP853``, ``RK23``
-    :func:`scipy.integrate.solve_ivp`, python-control's reference path; the
-    implicit ones get the problem's finite-difference Jacobian
-    (``OdeProblem.jac``), the envelope is a terminal event.
+    :func:`scipy.integrate.solve_ivp`, python-control's reference path; on a
+    compiled problem the same CasADi function is called from Python (and
+    gives the implicit ones its exact Jacobian), else the problem's
+    finite-difference Jacobian (``OdeProblem.jac``); the envelope and Ctrl-C
+    are terminal events, so an interrupted run keeps its samples.
 
 If scikit-sundae cannot be imported, a CVODE method falls back to LSODA
 with one :class:`SolverFallbackWarning`, and the stats say which method ran.
@@ -38,7 +48,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["SolverSettings", "OdeProblem", "Integration", "integrate", "METHODS",
+__all__ = ["SolverSettings", "OdeProblem", "CompiledProblem", "Integration", "integrate",
+           "prefer_jit", "METHODS",
            "CVODE_METHODS", "SCIPY_METHODS", "RTOL_RANGE", "LARGE_STATES", "cvode_available",
            "SolverFallbackWarning", "fd_jacobian"]
 
@@ -342,7 +353,7 @@ def _integrate_cvode(problem, x0, t_eval, settings, method, atol, progress) -> I
     n = x0.size
     stats = {"rhs_calls": int(res.nfev), "jacobians": int(res.njev),
              "rhs_evaluations": int(res.nfev) + int(res.njev) * n,
-             "root_calls": root_calls[0], "steps": None}
+             "root_calls": root_calls[0], "steps": None, "engine": "scikit-sundae"}
     return Integration(t_eval[:k].copy(), xs[:k].T.copy(), status, message, event, stats)
 
 
@@ -386,18 +397,33 @@ def _integrate_scipy(problem, x0, t_eval, settings, method, atol, progress) -> I
             return jac(t, x)
 
         kwargs["jac"] = counted_jac
-    sol = solve_ivp(fun, (float(t_eval[0]), float(t_eval[-1])), x0, method=method, **kwargs)
+    with _CtrlC() as ctrl_c:
+        # Ctrl-C ends the run as a terminal event at the step it came in: the samples
+        # reached so far are kept (raising through solve_ivp would lose them)
+        seen_at = [math.inf]
+
+        def interrupt(t, x):  # a step function of t, so that solve_ivp can root it
+            if ctrl_c.pressed and seen_at[0] == math.inf:
+                seen_at[0] = t
+            return -1.0 if t >= seen_at[0] else 1.0
+
+        interrupt.terminal = True
+        events.append(interrupt)
+        sol = solve_ivp(fun, (float(t_eval[0]), float(t_eval[-1])), x0, method=method,
+                        **kwargs)
     status, message, event = "ok", "reached t_final", None
     if problem.margin is not None and sol.status == 1 and len(sol.t_events[0]):
         status, message = "event", "envelope crossed"
         event = (float(sol.t_events[0][0]), np.array(sol.y_events[0][0]))
+    elif sol.status == 1 and len(sol.t_events[-1]):
+        status, message = "interrupted", "interrupted"
     elif sol.status < 0:
         status, message = "failed", sol.message
     n = x0.size
     stats = {"rhs_calls": calls[0], "jacobians": jac_calls[0],
              "rhs_evaluations": calls[0] + jac_calls[0] * (n + 1),
              "root_calls": root_calls[0], "steps": max(step_calls[0] - 1, 0),
-             "lu_decompositions": int(sol.nlu)}
+             "lu_decompositions": int(sol.nlu), "engine": "scipy"}
     return Integration(sol.t, sol.y, status, message, event, stats)
 
 

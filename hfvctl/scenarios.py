@@ -340,7 +340,7 @@ def _interconnect_problem(spec: ClosedLoopSpec, T_in: np.ndarray, U: np.ndarray,
         return y
 
     problem = OdeProblem(rhs=rhs, jac=fd_jacobian(rhs), margin=envelope.margin_function(labels))
-    return problem, sys, labels, outputs, tuple(sys.output_labels), {"engine": "python-control"}
+    return problem, sys, labels, outputs, tuple(sys.output_labels), {"rhs": "python-control dynamics"}
 
 
 _VERIFIED: set = set()
@@ -375,7 +375,7 @@ def _compiled_problem(spec: ClosedLoopSpec, T_in: np.ndarray, U: np.ndarray,
         y = _mapped_outputs(traced, t.size, problem.use_jit())
         return y(t[None, :], x, problem.inputs_on(t), problem.params).full()
 
-    return problem, sys, labels, outputs, tuple(sys.output_labels), {"engine": "casadi"}
+    return problem, sys, labels, outputs, tuple(sys.output_labels), {"rhs": "compiled (CasADi)"}
 
 
 _MAPPED: dict = {}

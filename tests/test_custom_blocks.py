@@ -253,8 +253,11 @@ def _children(pid: int) -> set[int]:
     return {int(p) for p in path.read_text().split()} if path.exists() else set()
 
 
-def test_ctrl_c_during_simulate_keeps_the_history_and_exits_130(tmp_path):
-    proc = subprocess.Popen(_CLI + ["simulate", "--backend", "interconnect", "--case",
+@pytest.mark.parametrize("flags", [["--backend", "interconnect"],
+                                   ["--t-final", "4000"],      # compiled, CasADi CVODES
+                                   ["--method", "LSODA", "--t-final", "3000"]])
+def test_ctrl_c_during_simulate_keeps_the_history_and_exits_130(tmp_path, flags):
+    proc = subprocess.Popen(_CLI + ["simulate", *flags, "--case",
                                     "hysteresis", "--no-figures", "--out", str(tmp_path)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     # progress lines come about once a second: wait for two, then interrupt
@@ -269,7 +272,8 @@ def test_ctrl_c_during_simulate_keeps_the_history_and_exits_130(tmp_path):
     lines = err.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("interrupted at t = "), err
     t_stop = float(lines[0].split("=")[1].split()[0])
-    assert 0.0 < t_stop < 200.0
+    t_final = float(flags[flags.index("--t-final") + 1]) if "--t-final" in flags else 200.0
+    assert 0.0 < t_stop < t_final
     rows = (tmp_path / "hysteresis_aatc.csv").read_text().splitlines()
     assert len(rows) > 2 and math.isclose(float(rows[-1].split(",")[0]), t_stop, abs_tol=0.05)
 

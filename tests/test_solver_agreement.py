@@ -1,10 +1,12 @@
-"""CVODE vs LSODA and CVODE's rtol invariance on the six comparison runs (issue 8, item 5).
+"""The default engine against LSODA at a 100x tighter tolerance (issues 8 and 14, agreement).
 
-The reference is a different integrator (LSODA, scipy's ODEPACK) and the same
-integrator at a 100x tighter tolerance; 1e-3 relative on the SPEC 7 figures
-is the acceptance: far above the ~1e-5 that rtol 1e-8 leaves on e_V(200 s)
-(SPEC 5.3 measured 1.6e-4 between integrators at the smallest figure), far
-below any difference between controllers or cases (factors of 20-300).
+The reference is a different integrator (LSODA, scipy's ODEPACK, on the same traced
+right-hand side called from Python) at rtol 1e-10. 1e-3 relative on the SPEC 7
+figures is the acceptance: far above what rtol 1e-8 leaves on e_V(200 s) (SPEC 5.3
+measured 1.6e-4 between integrators at the smallest figure), far below any
+difference between controllers or cases (factors of 20-300). The ``robust``
+preset's errors (e_V(200) ≈ 9e-6 ft/s) sit near the solver's noise, so they get
+absolute bounds: 1e-6 ft/s and 1e-5 ft, a tenth of the preset's own targets.
 """
 
 import pytest
@@ -12,6 +14,8 @@ import pytest
 from hfvctl.metrics import max_abs_after
 from hfvctl.scenarios import SolverSettings
 from hfvctl.study import comparison_scenarios, run_many
+
+REFERENCE = SolverSettings("LSODA", rtol=1e-10)
 
 
 def _figures(r):
@@ -24,21 +28,27 @@ def _worst(a, b):
     return max(abs(a[k] - b[k]) / abs(b[k]) for k in a)
 
 
-def _six(solver):
-    return [_figures(r) for r in run_many(comparison_scenarios(solver=solver), jobs=2)]
+def _six(solver, preset="tuned"):
+    return [_figures(r) for r in run_many(comparison_scenarios(solver=solver, preset=preset),
+                                          jobs=2)]
 
 
 @pytest.mark.slow
-def test_cvode_agrees_with_lsoda_and_with_itself_at_a_tighter_tolerance():
-    lsoda = _six(SolverSettings("LSODA", rtol=1e-8))
+def test_the_default_engine_agrees_with_lsoda_at_a_tighter_tolerance():
     labels = [s.label() for s in comparison_scenarios()]
-    adams = _six(SolverSettings("CVODE-Adams", rtol=1e-8))
-    tight = _six(SolverSettings("CVODE-Adams", rtol=1e-10))
-    bdf = _six(SolverSettings("CVODE-BDF", rtol=1e-8))
+    reference = _six(REFERENCE)
+    default = _six(SolverSettings())                    # CVODE-Adams on the compiled loop
+    bdf = _six(SolverSettings("CVODE-BDF"))
     for k, label in enumerate(labels):
-        assert _worst(adams[k], lsoda[k]) <= 1e-3, (label, adams[k], lsoda[k])
-        assert _worst(adams[k], tight[k]) <= 1e-3, (label, adams[k], tight[k])
-        # CVODE-BDF agrees with LSODA too; its own 1e-10 run is not tested against
-        # 1e-3: on dead-zone AATC it moves e_V(200) by 5e-7 ft/s (2e-3 relative),
-        # below V's own error allowance at that rtol (1e-10 x 8000 ft/s), README
-        assert _worst(bdf[k], lsoda[k]) <= 1e-3, (label, bdf[k], lsoda[k])
+        assert _worst(default[k], reference[k]) <= 1e-3, (label, default[k], reference[k])
+        assert _worst(bdf[k], reference[k]) <= 1e-3, (label, bdf[k], reference[k])
+
+
+@pytest.mark.slow
+def test_the_robust_preset_s_small_errors_agree_in_absolute_terms():
+    reference = _six(REFERENCE, "robust")
+    default = _six(SolverSettings(), "robust")
+    for ref, got in zip(reference, default):
+        assert abs(got["e_V(200)"]) < 2e-5                # the preset's regime (README)
+        assert abs(got["e_V(200)"] - ref["e_V(200)"]) <= 1e-6
+        assert abs(got["e_h(200)"] - ref["e_h(200)"]) <= 1e-5
