@@ -340,7 +340,8 @@ def _interconnect_problem(spec: ClosedLoopSpec, T_in: np.ndarray, U: np.ndarray,
         return y
 
     problem = OdeProblem(rhs=rhs, jac=fd_jacobian(rhs), margin=envelope.margin_function(labels))
-    return problem, sys, labels, outputs, tuple(sys.output_labels), {"rhs": "python-control dynamics"}
+    return (problem, sys, labels, outputs, tuple(sys.output_labels),
+            {"rhs": "python-control dynamics"})
 
 
 _VERIFIED: set = set()
