@@ -374,7 +374,20 @@ def _compiled_problem(spec: ClosedLoopSpec, T_in: np.ndarray, U: np.ndarray,
         if not t.size:
             return np.zeros((len(traced.output_labels), 0))
         y = _mapped_outputs(traced, t.size, problem.use_jit())
-        return y(t[None, :], x, problem.inputs_on(t), problem.params).full()
+        n = t.size
+        # CasADi's buffers read and write numpy memory directly (column-major = the
+        # transposes here); converting a large DM to numpy element by element costs more
+        # than evaluating it
+        args = [np.ascontiguousarray(t.reshape(n, 1)), np.ascontiguousarray(x.T),
+                np.ascontiguousarray(problem.inputs_on(t).T),
+                np.ascontiguousarray(np.broadcast_to(problem.params, (n, problem.params.size)))]
+        out = np.empty((n, len(traced.output_labels)))
+        buf, evaluate = y.buffer()
+        for i, a in enumerate(args):
+            buf.set_arg(i, memoryview(a))
+        buf.set_res(0, memoryview(out))
+        evaluate()
+        return out.T
 
     return problem, sys, labels, outputs, tuple(sys.output_labels), {"rhs": "compiled (CasADi)"}
 
