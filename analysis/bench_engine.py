@@ -34,10 +34,22 @@ e_V(200), e_h(200) and max |e_h| over t >= 20 s of every full-horizon new
 compiled run against old fast (old interconnect where the old checkout has
 no fast path) and against new interconnect.
 
-Run it from the new checkout (about 20 min on 2 busy cores; a third round of
-the cheap children runs only if it fits in ``--budget-min``)::
+Run it from the new checkout (about 21 min on 2 busy cores; a third round of
+the cheap children runs only if it fits in ``--budget-min``). The new engine
+is imported from ``--new-root`` (default: the checkout itself); a snapshot
+keeps edits made in the working tree during the run out of it, and
+``--also-new`` times a second snapshot on row 1 (here: the commit that
+introduced the engine)::
 
-    cd /work/main && nice -n 5 python analysis/bench_engine.py --base /work/base
+    cd /work/main && rm -rf /tmp/hfvctl_new_HEAD /tmp/hfvctl_8bc5fc7 \
+      && mkdir /tmp/hfvctl_new_HEAD /tmp/hfvctl_8bc5fc7 \
+      && git archive HEAD hfvctl | tar -x -C /tmp/hfvctl_new_HEAD \
+      && git archive 8bc5fc7 hfvctl | tar -x -C /tmp/hfvctl_8bc5fc7 \
+      && nice -n 5 python analysis/bench_engine.py --base /work/base \
+         --new-root /tmp/hfvctl_new_HEAD --also-new /tmp/hfvctl_8bc5fc7 --also-label at8bc5fc7
+
+Every child records a hash of the hfvctl sources it imported; the run is
+flagged (``source_check``) if they differ or change before the end.
 
 Writes ``analysis/results/bench_engine.json`` (atomically, also after each
 child with ``"complete": false``) and prints a table.
@@ -159,6 +171,32 @@ def _jsonable(o):
     return str(o)
 
 
+def _tree_hash(root: Path) -> str:
+    """sha256 over the hfvctl package's .py files under ``root`` (paths and contents)."""
+    h = hashlib.sha256()
+    for f in sorted((Path(root) / "hfvctl").rglob("*.py")):
+        h.update(f.relative_to(root).as_posix().encode() + b"\0" + f.read_bytes() + b"\0")
+    return h.hexdigest()
+
+
+def _git_tree_hash(repo: Path, rev: str) -> str | None:
+    """:func:`_tree_hash` of the hfvctl package at commit ``rev`` of ``repo`` (read-only)."""
+    import io
+    import tarfile
+
+    r = subprocess.run(["git", "-C", str(repo), "archive", "--format=tar", rev, "hfvctl"],
+                       capture_output=True, timeout=60)
+    if r.returncode != 0:
+        return None
+    h = hashlib.sha256()
+    with tarfile.open(fileobj=io.BytesIO(r.stdout)) as tf:
+        members = sorted((m for m in tf.getmembers() if m.isfile() and m.name.endswith(".py")),
+                         key=lambda m: m.name)
+        for m in members:
+            h.update(m.name.encode() + b"\0" + tf.extractfile(m).read() + b"\0")
+    return h.hexdigest()
+
+
 def _max_abs_diff(values: list, ref) -> float | None:
     """max |v - ref| over ``values`` (``None`` where a value is missing)."""
     if ref is None or any(v is None for v in values):
@@ -201,6 +239,7 @@ def _child_run(a) -> None:
     from hfvctl.scenarios import Scenario, run
     import_s = time.perf_counter() - t0
     out: dict = {"mode": a.tag, "hfvctl": _check_root(a.expect_root), "import_s": import_s,
+                 "hfvctl_sha256": _tree_hash(Path(a.expect_root)),
                  "backend_requested": a.backend, "jit": a.jit, "warmup": {}, "runs": {},
                  "solver_stats": {}, "warnings": [], "structure_key_is_none": {}}
     if a.jit:
@@ -304,6 +343,7 @@ def _child_phases(a) -> None:
                   "integrate", "outputs_and_package")
         p["run_other_s"] = p.get("run", 0.0) - sum(p.get(k, 0.0) for k in inside)
     _emit({"mode": "phases", "hfvctl": root, "imports_s": imports, "phases": phases,
+           "hfvctl_sha256": _tree_hash(Path(a.expect_root)),
            "solver_stats": dict(r.solver_stats), "child_s": time.perf_counter() - t0,
            "note": "casadi imported up front (a real CLI process imports it inside its first "
                    "tracing.trace); integrate includes integrator_build; outputs_and_package "
@@ -319,7 +359,10 @@ class Bench:
         self.tmp = Path(tempfile.mkdtemp(prefix="bench_engine_"))
         self.numba_dir = self.tmp / "numba_cache_old"
         self.numba_dir.mkdir()
-        self.script = str(Path(__file__).resolve())
+        # children run a copy, so that edits to this file during the run cannot reach them
+        self.script = str(self.tmp / "bench_engine_child.py")
+        shutil.copy2(Path(__file__).resolve(), self.script)
+        self.new = args.new_root
         self.failures: list = []
         self.children: list = []
         self.data: dict = {}
@@ -371,7 +414,7 @@ class Bench:
 
     def plan(self) -> list:
         """(row, mode, checkout, child args, cheap) in round order: old and new alternate."""
-        m, b, q = self.a.main, self.a.base, self.a.quick
+        m, b, q = self.new, self.a.base, self.a.quick
         n5, n3 = ("1", "1") if q else ("5", "3")
         wu = ["--warmup-t", str(IC_WARMUP_T)]
         hy, nb, lq = "hysteresis:aatc", "hysteresis:nb05", "hysteresis:lqr"
@@ -381,6 +424,10 @@ class Bench:
             ("hysteresis_aatc", "old_fast", b, ["--backend", "fast", "--cases", hy, "--runs", n5],
              1),
             ("hysteresis_aatc", "new_nojit", m, comp + ["--cases", hy, "--runs", n5], 1),
+            *(((("hysteresis_aatc", f"{self.a.also_label}_nojit", self.a.also_new,
+                 comp + ["--cases", hy, "--runs", n5], 1),
+                ("hysteresis_aatc", f"{self.a.also_label}_jit", self.a.also_new,
+                 comp + ["--jit", "--cases", hy, "--runs", n5], 1))) if self.a.also_new else ()),
             ("hysteresis_aatc", "old_interconnect", b,
              ["--backend", "interconnect", "--cases", hy, "--runs", "1"] + wu, 0),
             ("hysteresis_aatc", "new_interconnect", m,
@@ -438,7 +485,7 @@ class Bench:
 
     def processes(self) -> None:
         d = self.data.setdefault("processes", {})
-        m, b = self.a.main, self.a.base
+        m, b = self.new, self.a.base
 
         def cli(root: Path, tag: str) -> dict:
             outdir = self.tmp / f"cli_{tag}"
@@ -523,19 +570,52 @@ class Bench:
             "date": time.strftime("%Y-%m-%d %H:%M:%S %Z"), "python": platform.python_version(),
             "platform": platform.platform(), "cpus": os.cpu_count(), "niceness": os.nice(0),
             "loadavg_start": os.getloadavg(), "packages": vers, "gcc": shutil.which("gcc"),
-            "new": {"path": str(self.a.main), "commit": git(self.a.main, "rev-parse", "HEAD"),
-                    "dirty": git(self.a.main, "status", "--porcelain").splitlines()},
-            "old": {"path": str(self.a.base), "commit": git(self.a.base, "rev-parse", "HEAD"),
+            "main": {"path": str(self.a.main),
+                     "commit": git(self.a.main, "rev-parse", "HEAD"),
+                     "dirty": git(self.a.main, "status", "--porcelain").splitlines()},
+            "new": self.describe_root(self.new),
+            "old": {**self.describe_root(self.a.base),
+                    "commit": git(self.a.base, "rev-parse", "HEAD"),
                     "dirty": git(self.a.base, "status", "--porcelain").splitlines()},
             "t_final": self.a.t_final, "rounds": self.a.rounds, "quick": self.a.quick,
             "command": "cd /work/main && nice -n 5 python analysis/bench_engine.py "
-                       f"--base {self.a.base}",
+                       + " ".join(sys.argv[1:]),
             "method": "each child: warm-up run per scenario, then N timed runs of "
                       "hfvctl.scenarios.run (perf_counter around the call); medians over all "
                       "timed runs of all rounds; interconnect children warm up on a "
                       f"{IC_WARMUP_T:g} s horizon and time 1 run",
         }
+        if self.a.also_new:
+            self.data["meta"]["also_new"] = {"label": self.a.also_label,
+                                             **self.describe_root(self.a.also_new)}
         self.data["user_block"] = _notebook_block(self.a.main)
+
+    def describe_root(self, root: Path) -> dict:
+        """Path and source hash of a checkout, and which commits of --main have that source."""
+        out = {"path": str(root), "hfvctl_sha256": _tree_hash(root)}
+        revs = {"HEAD": "HEAD", "8bc5fc7": "8bc5fc7", "fbc0391": "fbc0391"}
+        out["hfvctl_source_equals"] = [name for name, rev in revs.items()
+                                       if _git_tree_hash(self.a.main, rev) == out["hfvctl_sha256"]]
+        return out
+
+    def check_sources(self) -> None:
+        """Every child of a checkout imported the same source, and it is unchanged at the end."""
+        seen: dict = {}
+        for outs in self.data.get("children", {}).values():
+            for o in outs:
+                if o:
+                    seen.setdefault(o["hfvctl"], set()).add(o["hfvctl_sha256"])
+        for p in self.data.get("processes", {}).get("phases_new", []):
+            seen.setdefault(p["hfvctl"], set()).add(p["hfvctl_sha256"])
+        ends = {str(r): _tree_hash(r) for r in {self.new, self.a.base, self.a.also_new} if r}
+        self.data["source_check"] = {
+            "child_hashes": {k: sorted(v) for k, v in seen.items()}, "end_hashes": ends,
+            "consistent": all(len(v) == 1 for v in seen.values())
+            and ends[str(self.new)] == self.data["meta"]["new"]["hfvctl_sha256"]
+            and ends[str(self.a.base)] == self.data["meta"]["old"]["hfvctl_sha256"]}
+        if not self.data["source_check"]["consistent"]:
+            self.failures.append({"child": "source_check", "rc": "changed",
+                                  "stderr_tail": "hfvctl sources changed during the run"})
 
     def summarize(self) -> None:
         ch = self.data.get("children", {})
@@ -556,6 +636,8 @@ class Bench:
             return x / y if x is not None and y else None
 
         modes = ("new_jit", "new_nojit", "old_fast", "new_interconnect", "old_interconnect")
+        if self.a.also_new:
+            modes += (f"{self.a.also_label}_jit", f"{self.a.also_label}_nojit")
         table = {}
         for row, label in (("hysteresis_aatc", "hysteresis:aatc"),
                            ("user_block_nb05", "hysteresis:nb05"), ("lqr", "hysteresis:lqr")):
@@ -611,7 +693,9 @@ class Bench:
                     if rr:
                         spread = {k: _max_abs_diff([r[k] for r in rr], rr[0][k]) for k in keys}
                         refs[ref] = (rr[0], spread, len(rr))
-                for mode in ("new_jit", "new_nojit"):
+                for mode in modes:
+                    if mode.endswith("interconnect") or mode == "old_fast":
+                        continue
                     news = [r for r in runs(row, mode, label) + warmups(row, mode, label)
                             if r.get("e_V") is not None
                             and abs((r.get("t_end") or 0.0) - self.a.t_final) < 1e-9]
@@ -669,6 +753,9 @@ class Bench:
         def r(x):
             return f"{x:>7.3f}" if isinstance(x, float) else f"{'n/a':>7}"
 
+        def ratio_(x, y):
+            return x / y if x is not None and y else None
+
         print("\nmedian wall of run() [s]; ratios: JIT/old, noJIT/old, JIT/new-ic, noJIT/new-ic")
         print(f"{'row':<22}{'new-JIT':>8}{'new':>8}{'old-fast':>9}{'new-ic':>8}{'old-ic':>8}"
               f"{'J/old':>7}{'N/old':>7}{'J/nic':>7}{'N/nic':>7}")
@@ -679,6 +766,12 @@ class Bench:
                   f"{r(e['ratio_new_jit_over_old'])}{r(e['ratio_new_nojit_over_old'])}"
                   f"{r(e['ratio_new_jit_over_new_interconnect'])}"
                   f"{r(e['ratio_new_nojit_over_new_interconnect'])}")
+        if self.a.also_new:
+            e, lab = t["hysteresis_aatc"], self.a.also_label
+            print(f"{'  at ' + lab:<22}{f(e[lab + '_jit'])}{f(e[lab + '_nojit'])}"
+                  f"{f(e['old_fast'], 9)}{f(e['new_interconnect'])}{'':>8}"
+                  f"{r(ratio_(e[lab + '_jit'], e['old_fast']))}"
+                  f"{r(ratio_(e[lab + '_nojit'], e['old_fast']))}")
         for label, e in t["six_runs"].items():
             print(f"{'six: ' + label:<22}{f(e['new_jit'])}{f(e['new_nojit'])}"
                   f"{f(e['old_fast'], 9)}{'':>16}{r(e['ratio_new_jit_over_old_fast'])}"
@@ -719,6 +812,13 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--t-final", type=float, default=T_FINAL)
     p.add_argument("--main", type=Path, default=here, help="new checkout (default: this one)")
     p.add_argument("--base", type=Path, default=Path("/work/base"), help="old checkout")
+    p.add_argument("--new-root", type=Path, default=None,
+                   help="where the new engine is imported from (default: --main); e.g. a "
+                        "`git archive` snapshot, so that edits in the working tree during the "
+                        "run cannot mix versions")
+    p.add_argument("--also-new", type=Path, default=None,
+                   help="another new-engine source tree, timed on row 1 only")
+    p.add_argument("--also-label", default="also", help="its label in the results")
     p.add_argument("--out", default=None)
     p.add_argument("--rounds", type=int, default=2, help="rounds of every child (default 2)")
     p.add_argument("--budget-min", type=float, default=23.0,
@@ -733,6 +833,8 @@ def main(argv: list[str] | None = None) -> int:
         _child_phases(a)
         return 0
     a.main, a.base = a.main.resolve(), a.base.resolve()
+    a.new_root = (a.new_root or a.main).resolve()
+    a.also_new = a.also_new.resolve() if a.also_new else None
     a.out = Path(a.out) if a.out else a.main / "analysis" / "results" / "bench_engine.json"
     if os.nice(0) < 5:  # the machine is shared: at least nice 5, children inherit it
         os.nice(5 - os.nice(0))
@@ -743,6 +845,7 @@ def main(argv: list[str] | None = None) -> int:
         b.processes()
         b.rows()
         b.data["meta"]["loadavg_end"] = os.getloadavg()
+        b.check_sources()
         b.summarize()
         b.save(complete=True)
         b.print_table()

@@ -416,7 +416,8 @@ def _mapped_outputs(traced, n: int, jit: bool):
 
 
 def run(scenario: Scenario, backend: str = "compiled",
-        progress: Callable[[float, float], None] | None = None) -> SimulationResult:
+        progress: Callable[[float, float], None] | None = None,
+        engine: str | None = None) -> SimulationResult:
     """Integrate ``scenario`` on ``backend`` (``compiled`` or ``interconnect``).
 
     Parameters
@@ -427,6 +428,9 @@ def run(scenario: Scenario, backend: str = "compiled",
         or ``interconnect`` (the python-control system's ``dynamics``).
     progress : callable, optional
         Called as ``progress(t, t_final)`` about once per wall-clock second.
+    engine : None
+        Gone (it chose numpy or numba for the old fused path); refused with a
+        ``ValueError`` saying what replaced it.
 
     Returns
     -------
@@ -435,6 +439,10 @@ def run(scenario: Scenario, backend: str = "compiled",
         diverged keeps its history up to the event. ``solver_stats`` holds
         the integrator's figures (:func:`hfvctl.integrate.integrate`).
     """
+    if engine is not None:
+        raise ValueError(f"run(engine={engine!r}) is gone: the numpy / numba fused path was "
+                         "replaced by the compiled backend (the loop traced into CasADi), "
+                         "which needs no engine choice")
     backend = BACKEND_ALIASES.get(backend, backend)
     if backend not in BACKENDS:
         raise ValueError(f"unknown backend {backend!r}; expected one of {BACKENDS}")

@@ -207,3 +207,10 @@ def test_an_envelope_crossing_inside_a_chunk_is_located_exactly():
     assert a.diverged_at == pytest.approx(b.diverged_at, abs=1e-5)
     assert a.t[-1] < a.diverged_at and a.solver_stats["fallback_samples"] >= 1
     assert 53.0 < a.diverged_at < 55.0
+
+
+def test_names_that_no_longer_mean_anything():
+    sc = Scenario(t_final=0.5)
+    assert run(sc, backend="fast").backend == "compiled"      # the old name, an alias
+    with pytest.raises(ValueError, match="engine='numba'.* compiled backend"):
+        run(sc, engine="numba")
