@@ -253,9 +253,10 @@ class ClosedLoopSpec:
             return controller_block(self.controller_params, self.controller_model,
                                     self.design_trim)
         if c == "lqr":
-            from hfvctl.lqr import design_lqr, lqr_controller
+            from hfvctl.lqr import lqr_controller
 
-            sys = lqr_controller(design_lqr(self.controller_model, self.design_trim))
+            sys = lqr_controller(_lqr_design(self.controller_model, self.V0, self.h0,
+                                             self.design_trim))
         else:
             sys = resolve_block(c, (self.controller_model, self.design_trim), "controller",
                                 CONTROLLER_SIGNALS, REQUIRED_CONTROLLER_OUTPUTS)
@@ -399,6 +400,22 @@ class ClosedLoopSpec:
             for lab, v in zip(sub.state_labels, values):
                 x0[index[f"{block}_{lab}"]] = v
         return x0
+
+
+_LQR_DESIGNS: dict = {}
+
+
+def _lqr_design(model: HFVParams, V0: float, h0: float, trim):
+    """The LQR design of a design model at (V0, h0), once per process (≈ 1 s each: its
+    margins are computed by bisection): a campaign's design model is the same every run."""
+    from hfvctl.lqr import design_lqr
+
+    key = (model, V0, h0)
+    if key not in _LQR_DESIGNS:
+        if len(_LQR_DESIGNS) > 32:
+            _LQR_DESIGNS.clear()
+        _LQR_DESIGNS[key] = design_lqr(model, trim)
+    return _LQR_DESIGNS[key]
 
 
 def build_closed_loop(controller: str = "aatc", actuators: str = "ideal",

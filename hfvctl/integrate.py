@@ -8,9 +8,8 @@ or an :class:`OdeProblem` (Python callables: python-control's ``dynamics``).
 ``CVODE-Adams``, ``CVODE-BDF``
     On a :class:`CompiledProblem`: CasADi's CVODES with the graph's exact
     Jacobian, per-state absolute tolerances by scaling the state, one call
-    per chunk of about 5 s of samples (Ctrl-C, progress and the envelope are
-    checked between chunks; an excursion is seen by a quadrature of the
-    negative envelope margin). A chunk that leaves the envelope or where
+    per chunk of about 5 s of samples (Ctrl-C, progress and the envelope, on
+    the output samples, are checked between chunks). A chunk that leaves the envelope or where
     CVODES fails is finished on the path below (scikit-sundae with a root
     function), so the crossing is located exactly and the history up to it
     is kept. On an :class:`OdeProblem`: SUNDIALS CVODE through scikit-sundae;
@@ -577,17 +576,12 @@ def _build_integrator(problem: CompiledProblem, tau: np.ndarray, settings: Solve
         u = interp(t)
     dx, _ = tr.function(t, x, u, P[:npar])
     dae = {"t": tau_s, "x": z, "p": P, "ode": dx / S}
-    if problem.envelope_indices is not None:
-        from hfvctl.envelope import margins
-
-        xs = [x[i] for i in range(n)]
-        m = margins(xs, *problem.envelope_indices, problem.envelope_bounds)
-        smallest = ca.fmin(ca.fmin(ca.fmin(m[0], m[1]), ca.fmin(m[2], m[3])), m[4])
-        dae["quad"] = ca.fmax(-smallest, 0.0)  # > 0 after any excursion: checked per chunk
     opts = {"reltol": settings.rtol, "abstol": abstol,
             "max_num_steps": _CVODE_MAX_STEPS_PER_SAMPLE * (tau.size - 1),
             "linear_multistep_method": method.split("-", 1)[1].lower(),
-            "quad_err_con": False, "print_stats": False,
+            # dense LAPACK LU: 35 % fewer steps than CasADi's default sparse LU here
+            # (8 796 against 13 419 on the hysteresis AATC run, same results to 1e-9)
+            "linear_solver": "lapacklu", "print_stats": False,
             "disable_internal_warnings": True}
     if settings.max_step != math.inf:
         opts["max_step_size"] = settings.max_step
@@ -651,7 +645,16 @@ def _chunks(t_eval: np.ndarray) -> list[tuple[int, int]]:
 
 def _integrate_cvodes(problem: CompiledProblem, x0, t_eval, settings, method, atol,
                       progress) -> Integration:
-    """CasADi CVODES per chunk of samples; the envelope and failures finish on scikit-sundae."""
+    """CasADi CVODES per chunk of samples; the envelope and failures finish on scikit-sundae.
+
+    The envelope is checked on the output samples (a root function inside CasADi's
+    CVODES is experimental, and a quadrature of the negative margin cost 40 % of the
+    integration): the interval after the last sample inside is integrated again on
+    scikit-sundae's root path, which locates the crossing exactly. An excursion that
+    begins and ends between two output samples is therefore not seen.
+    """
+    from hfvctl.envelope import margins
+
     n = x0.size
     atol = np.broadcast_to(np.asarray(atol, dtype=float), (n,)).copy()
     abstol = float(np.min(atol))
@@ -690,10 +693,11 @@ def _integrate_cvodes(problem: CompiledProblem, x0, t_eval, settings, method, at
                 stats["rhs_calls"] += int(st.get("nfevals", 0))
                 stats["jacobians"] += int(st.get("nlinsetups", 0))
                 stats["steps"] += int(st.get("nsteps", 0))
-                finite = np.all(np.isfinite(X), axis=0)
-                bad = ~finite
-                if "qf" in res:
-                    bad |= np.asarray(res["qf"]).ravel() > 0.0
+                bad = ~np.all(np.isfinite(X), axis=0)
+                if problem.envelope_indices is not None:
+                    with np.errstate(invalid="ignore"):
+                        bad |= np.min(margins(X, *problem.envelope_indices,
+                                              problem.envelope_bounds), axis=0) < 0.0
                 if np.any(bad):
                     crossed_at = int(np.argmax(bad))  # first sample after the excursion
                     xs[i0 + 1:i0 + 1 + crossed_at] = X[:, :crossed_at].T
