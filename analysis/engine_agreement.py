@@ -6,6 +6,8 @@
 2. A 200-sample L = 20 % campaign (``robust``, hysteresis, AATC + CATC, design model
    nominal) run by this checkout and by the previous engine's checkout (``--baseline``,
    the commit before the change): the status of every row, and the chattering verdict.
+3. The 2 × 1000-run campaign (``tuned``, L = 10 %, hysteresis, AATC + CATC, 2 workers)
+   by both engines: wall time, statuses and verdicts.
 
     python analysis/engine_agreement.py --baseline /path/to/checkout-of-fbc0391
 
@@ -60,13 +62,15 @@ def six_runs() -> dict:
     return report
 
 
-def _campaign(pythonpath: str, out: Path) -> list[dict]:
+def _campaign(pythonpath: str, out: Path, n: int = 200, level: str = "20%",
+              preset: str = "robust") -> list[dict]:
     env = {**os.environ, "PYTHONPATH": pythonpath}
-    cmd = [sys.executable, "-m", "hfvctl.cli", "campaign", "--n", "200", "--dispersion", "20%",
-           "--preset", "robust", "--cases", "hysteresis", "--controllers", "aatc,catc",
+    # -P and a neutral working directory: the checkout on PYTHONPATH is the one imported
+    cmd = [sys.executable, "-P", "-m", "hfvctl.cli", "campaign", "--n", str(n), "--dispersion",
+           level, "--preset", preset, "--cases", "hysteresis", "--controllers", "aatc,catc",
            "--design-model", "nominal", "--workers", "2", "--no-figures", "--out", str(out)]
     start = time.perf_counter()
-    subprocess.run(cmd, env=env, check=True, stdout=subprocess.DEVNULL, cwd=str(ROOT))
+    subprocess.run(cmd, env=env, check=True, stdout=subprocess.DEVNULL, cwd=str(out.parent))
     wall = time.perf_counter() - start
     with open(out / "runs.csv", newline="") as fh:
         rows = list(csv.DictReader(fh))
@@ -75,10 +79,10 @@ def _campaign(pythonpath: str, out: Path) -> list[dict]:
     return rows
 
 
-def campaign(baseline: str) -> dict:
+def campaign(baseline: str, n: int = 200, level: str = "20%", preset: str = "robust") -> dict:
     with tempfile.TemporaryDirectory() as tmp:
-        new = _campaign(str(ROOT), Path(tmp) / "new")
-        old = _campaign(baseline, Path(tmp) / "old")
+        new = _campaign(str(ROOT), Path(tmp) / "new", n, level, preset)
+        old = _campaign(baseline, Path(tmp) / "old", n, level, preset)
     key = lambda r: (r["run"], r["case"], r["controller"])  # noqa: E731
     old_by = {key(r): r for r in old}
     status_diff, verdict_diff, near = [], [], []
@@ -101,7 +105,7 @@ def campaign(baseline: str) -> dict:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--baseline", required=True, help="checkout of the previous engine")
-    ap.add_argument("--skip", nargs="*", default=[], choices=["six", "campaign"])
+    ap.add_argument("--skip", nargs="*", default=[], choices=["six", "campaign", "bench"])
     ap.add_argument("--out", default=str(HERE / "results" / "engine_agreement.json"))
     args = ap.parse_args(argv)
     report = {}
@@ -109,6 +113,8 @@ def main(argv=None) -> int:
         report["six_runs_vs_lsoda_1e-10"] = six_runs()
     if "campaign" not in args.skip:
         report["campaign_L20_vs_previous_engine"] = campaign(args.baseline)
+    if "bench" not in args.skip:  # the 2 x 1000 campaign, both engines, 2 workers
+        report["campaign_2x1000_L10_tuned"] = campaign(args.baseline, 1000, "10%", "tuned")
     from hfvctl._io import atomic_write_text
 
     atomic_write_text(Path(args.out), json.dumps(report, indent=2, default=str) + "\n")
