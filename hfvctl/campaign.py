@@ -13,20 +13,24 @@ task (:func:`run_record`)
     (:func:`hfvctl.uncertainty.sample_generator`), so the rows do not depend
     on the executor, the number of workers, their order or a restart.
 store (:class:`CampaignStore`)
-    ``DIR/campaign.toml`` (the full spec and hfvctl version) and one JSON
-    record per finished run, each written atomically by the client (never
-    by workers into a shared directory): an interrupted campaign loses at
-    most the runs in flight, and the same command resumes it.
+    ``DIR/store.sqlite``, one transactional file (:class:`hfvctl.store.Store`,
+    study ``"campaign"``, keyed by the task's index), written by the client
+    only (never by workers into a shared directory) in batches: a killed
+    campaign loses at most the batch in flight, and the same command resumes
+    it. ``DIR/campaign.toml`` is a readable copy of the spec.
 executor (:func:`execute`)
     serial, a local process pool, or Dask distributed (``LocalCluster`` on
-    127.0.0.1, or a running scheduler by address or scheduler file); the
-    runner only sees "submit tasks, receive records as they complete".
+    127.0.0.1, or a running scheduler by address or scheduler file). Tasks
+    are generated lazily and a bounded number is in flight (a few per
+    worker, topped up as results arrive), so memory and scheduler load do
+    not grow with n; the runner only sees "submit tasks, receive records as
+    they complete".
 
 Examples
 --------
 >>> from hfvctl.campaign import CampaignSpec
 >>> spec = CampaignSpec(n=2, dispersion="5%", t_final=5.0)
->>> [t for t in spec.tasks()][:2]
+>>> list(spec.tasks())[:2]
 [(0, 'hysteresis', 'aatc'), (0, 'hysteresis', 'catc')]
 >>> spec.scenario(1, "hysteresis", "aatc").params.m != 300.0   # a dispersed truth
 True
@@ -39,8 +43,9 @@ import io
 import json
 import math
 import os
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
+from itertools import islice
 from pathlib import Path
 
 import numpy as np
@@ -63,8 +68,8 @@ from hfvctl.uncertainty import (
 )
 
 __all__ = ["CampaignSpec", "CampaignStore", "run_record", "execute", "run_campaign",
-           "summarize", "summary_table", "read_rows", "ROW_COLUMNS", "ACCURATE_E_V",
-           "EXECUTORS"]
+           "summarize", "summarize_store", "summary_table", "read_rows", "finish", "ROW_COLUMNS",
+           "ACCURATE_E_V", "EXECUTORS", "HISTORY_RUNS"]
 
 #: |e_V(t_final)| at or below this [ft/s], with no chattering, counts as accurate tracking.
 ACCURATE_E_V = 1e-3
@@ -73,6 +78,12 @@ ROW_COLUMNS = ("run", "case", "controller", "status", "diverged_at", "e_V_final"
                "max_abs_e_V_after_20s", "max_abs_e_h_after_20s")
 EXECUTORS = ("serial", "processes", "dask")
 _HISTORY_RATE = 1.0  # Hz of the |e_V|, |e_h| histories kept for the band figures
+_RMS_WINDOW = 50.0  # s, width of the rms_e_V_* / rms_e_h_* windows
+#: Runs ``0 .. HISTORY_RUNS - 1`` keep their |e_V|, |e_h| histories in the store: the band
+#: figures' per-time quantiles come from this bounded, unbiased subset (runs are i.i.d.).
+HISTORY_RUNS = 1000
+#: The study name of a campaign in its store.
+STUDY = "campaign"
 
 
 def _tuple_of(name: str, values, allowed: Sequence[str], own: bool = False
@@ -111,6 +122,8 @@ class CampaignSpec:
     """Disturbance profiles; noise without its own seed gets one per sample."""
     t_final: float = 200.0
     """Horizon [s]."""
+    sample_rate: float = 20.0
+    """Output samples per second of every run [Hz] (the burst figures are per sample)."""
     solver: SolverSettings = field(default_factory=SolverSettings)
     """Integrator settings."""
     design_model: str = "nominal"
@@ -150,10 +163,66 @@ class CampaignSpec:
         if self.design_model not in ("nominal", "truth"):
             raise ValueError(f"unknown design_model {self.design_model!r}; expected 'nominal' "
                              "or 'truth'")
+        r = self.sample_rate
+        if isinstance(r, bool) or not isinstance(r, (int, float)) or not math.isfinite(r) \
+                or r <= 0:
+            raise ValueError(f"CampaignSpec.sample_rate must be positive and finite, got {r!r}")
+        # the run's own bound on horizon x rate (what one run holds in memory), before any run
+        Scenario(t_final=float(t), sample_rate=float(r))
 
-    def tasks(self) -> list[tuple[int, str, str]]:
-        """Every ``(run, case, controller)``, sample-major."""
-        return [(i, c, k) for i in range(self.n) for c in self.cases for k in self.controllers]
+    @property
+    def n_tasks(self) -> int:
+        """Number of tasks: n × cases × controllers."""
+        return self.n * len(self.cases) * len(self.controllers)
+
+    def tasks(self, skip: Iterable[int] = ()) -> Iterator[tuple[int, str, str]]:
+        """Every ``(run, case, controller)``, sample-major, generated lazily.
+
+        ``skip``: task indices (:meth:`task_index`) to leave out, in increasing
+        order (the keys a store already holds): merged, not collected, so
+        memory does not grow with n.
+        """
+        skip = iter(skip)
+        nxt = next(skip, None)
+        per_run = len(self.cases) * len(self.controllers)
+        for i in range(self.n):
+            for j, c in enumerate(self.cases):
+                for m, k in enumerate(self.controllers):
+                    index = i * per_run + j * len(self.controllers) + m
+                    while nxt is not None and nxt < index:
+                        nxt = next(skip, None)
+                    if nxt == index:
+                        continue
+                    yield (i, c, k)
+
+    def task_index(self, task: tuple[int, str, str]) -> int:
+        """Position of ``task`` in :meth:`tasks` order: its key in the store."""
+        run_index, case, controller = task
+        return ((run_index * len(self.cases) + self.cases.index(case)) * len(self.controllers)
+                + self.controllers.index(controller))
+
+    def columns(self) -> dict[str, str]:
+        """The columns of a row of this campaign, name → type (:mod:`hfvctl.store`), in
+        ``runs.csv`` order: a function of the spec, not of the rows that happen to exist."""
+        from hfvctl.metrics import CHATTER_SIGNALS
+
+        cols = {c: "REAL" for c in ROW_COLUMNS}
+        cols.update(run="INTEGER", case="TEXT", controller="TEXT", status="TEXT")
+        t_end = float(self.t_final)
+        n_win = int(math.floor(t_end / _RMS_WINDOW + 1e-9))  # as metrics.window_rms counts
+        for name in ("e_V", "e_h"):
+            for k in range(n_win):
+                cols[f"rms_{name}_{k * _RMS_WINDOW:g}-{(k + 1) * _RMS_WINDOW:g}"] = "REAL"
+        for signal in CHATTER_SIGNALS:
+            for k in ("jumps", "max_jump", "total_variation_per_s", "sign_changes_per_s"):
+                cols[f"{signal}.{k}"] = "REAL"
+        cols.update(chattering="BOOLEAN", chattering_reason="TEXT", rhs_evaluations="INTEGER",
+                    wall_time_s="REAL")
+        params: set[str] = set()
+        for case in self.cases:  # the sampled fields differ by case (actuator fields)
+            params.update(self.sample(0, case).columns())
+        cols.update({c: "REAL" for c in sorted(params)})
+        return cols
 
     def sample(self, run_index: int, case: str):
         """Sample ``run_index``'s truth (:class:`hfvctl.uncertainty.Sample`) for ``case``."""
@@ -169,7 +238,8 @@ class CampaignSpec:
         noise_seed = int(np.random.SeedSequence(self.seed, spawn_key=(run_index, 1))
                          .generate_state(1)[0])
         return Scenario(case=case, controller=controller, preset=self.preset,
-                        t_final=float(self.t_final), solver=self.solver, params=sample.params,
+                        t_final=float(self.t_final), sample_rate=float(self.sample_rate),
+                        solver=self.solver, params=sample.params,
                         design_params=HFVParams() if self.design_model == "nominal" else None,
                         actuator_overrides=sample.actuators or None,
                         disturbances=self.disturbances, seed=noise_seed,
@@ -180,7 +250,8 @@ class CampaignSpec:
         """Plain data (what ``campaign.toml`` holds, less the version)."""
         d = {"n": self.n, "seed": self.seed, "cases": list(self.cases),
              "controllers": list(self.controllers), "preset": self.preset,
-             "t_final": float(self.t_final), "design_model": self.design_model,
+             "t_final": float(self.t_final), "sample_rate": float(self.sample_rate),
+             "design_model": self.design_model,
              "solver": {"method": self.solver.method, "rtol": self.solver.rtol,
                         "atol": self.solver.atol, "atol_large": self.solver.atol_large}}
         if self.solver.max_step != math.inf:
@@ -247,7 +318,7 @@ def run_record(spec: CampaignSpec, task: tuple[int, str, str]) -> dict:
         for name in ("e_V", "e_h"):
             e = result[name]
             row[f"max_abs_{name}_after_20s"] = _none_to_nan(max_abs_after(t, e, 20.0))
-            for window, value in window_rms(t, e, 50.0).items():
+            for window, value in window_rms(t, e, _RMS_WINDOW).items():
                 row[f"rms_{name}_{window}"] = value
         for signal, figs in m["bursts"]["signals"].items():
             fig = figs["totals"]
@@ -273,45 +344,142 @@ def _none_to_nan(v):
 
 # ------------------------------------------------------------------ store
 
+_STORE_FILE = "store.sqlite"
+
+
 class CampaignStore:
-    """A campaign directory: ``campaign.toml``, ``records/*.json``, then the tables."""
+    """A campaign directory: ``store.sqlite`` (:class:`hfvctl.store.Store`, study
+    ``"campaign"``), ``campaign.toml`` (a readable copy of the spec), then the tables.
+
+    A directory written by hfvctl ≤ 0.1 (``records/*.json``) is migrated on
+    :meth:`open`: its records are imported (in transactions; an interrupted
+    import is repeated, never duplicated) and ``records/`` is renamed
+    ``records.imported/``.
+    """
 
     def __init__(self, directory: str | os.PathLike[str]) -> None:
         self.dir = Path(directory)
-        self.records = self.dir / "records"
+        self._store = None
+        self.spec: CampaignSpec | None = None
+
+    @property
+    def store(self):
+        """The underlying :class:`hfvctl.store.Store` (opened on first use)."""
+        if self._store is None:
+            from hfvctl.store import Store
+
+            if not (self.dir / _STORE_FILE).exists() and (self.dir / "records").is_dir():
+                raise ValueError(f"{self.dir} holds a campaign in the JSON-record format of "
+                                 "hfvctl 0.1; run the same `hfvctl campaign` command (or "
+                                 "CampaignStore.open(spec)) once to import it")
+            self._store = Store(self.dir / _STORE_FILE)
+        return self._store
+
+    def close(self) -> None:
+        """Close the store file."""
+        if self._store is not None:
+            self._store.close()
+            self._store = None
 
     def open(self, spec: CampaignSpec) -> None:
-        """Create the directory for ``spec``, or check that it holds the same campaign."""
-        text = spec.to_toml()
-        path = self.dir / "campaign.toml"
-        if path.exists():
-            old = CampaignSpec.from_toml(path.read_text(), str(path))
-            if old != spec:
-                raise ValueError(f"{self.dir} holds a different campaign ({path}); use another "
-                                 "--out or remove it")
-        else:
-            self.records.mkdir(parents=True, exist_ok=True)
-            atomic_write_text(path, text)
-        self.records.mkdir(parents=True, exist_ok=True)
+        """Create the store for ``spec``, or check that it holds the same campaign."""
+        from hfvctl.store import Store
 
-    def done(self) -> set[str]:
-        """Keys of the records already written."""
-        if not self.records.is_dir():
-            return set()
-        return {p.stem for p in self.records.glob("run*.json")}
+        toml_path = self.dir / "campaign.toml"
+        legacy = self.dir / "records"
+        db = self.dir / _STORE_FILE
+        if db.exists():
+            store = Store(db)
+            have = store.study_spec(STUDY)
+            old = CampaignSpec.from_toml(have[1], str(db)) if have else None
+        else:
+            store = None
+            old = (CampaignSpec.from_toml(toml_path.read_text(), str(toml_path))
+                   if toml_path.exists() else None)
+        if old is not None and old != spec:
+            if store is not None:
+                store.close()
+            raise ValueError(f"{self.dir} holds a different campaign ({toml_path}); use another "
+                             "--out or remove it")
+        if store is None:
+            store = Store(db)
+        store.open_study(STUDY, "campaign", spec.to_toml(), spec.columns(), __version__)
+        self._store, self.spec = store, spec
+        if not toml_path.exists():
+            atomic_write_text(toml_path, spec.to_toml())
+        if legacy.is_dir():
+            self._import_json(legacy)
+
+    def _import_json(self, legacy: Path) -> None:
+        batch: list[dict] = []
+        for path in sorted(legacy.glob("run*.json")):
+            batch.append(json.loads(path.read_text()))
+            if len(batch) >= 1000:
+                self.write_many(batch)
+                batch = []
+        self.write_many(batch)
+        os.replace(legacy, legacy.with_name("records.imported"))
+
+    def count(self) -> int:
+        """Number of rows stored."""
+        return self.store.count(STUDY)
+
+    def pending(self, spec: CampaignSpec) -> Iterator[tuple[int, str, str]]:
+        """The tasks of ``spec`` not stored yet, lazily (the stored keys are read in pages)."""
+        return spec.tasks(skip=self.store.keys(STUDY))
 
     def write(self, record: dict) -> None:
-        """Write one record atomically."""
-        atomic_write_text(self.records / f"{record['key']}.json",
-                          json.dumps(record, allow_nan=True) + "\n")
+        """Write one record (one transaction; :meth:`write_many` for a batch)."""
+        self.write_many([record])
+
+    def write_many(self, records: Sequence[dict]) -> int:
+        """Write records in one transaction; a task already stored is kept as it was.
+
+        Histories are kept for runs below :data:`HISTORY_RUNS` only. Returns
+        the number of rows newly stored.
+        """
+        spec = self.spec
+        if spec is None:
+            raise ValueError("CampaignStore.open(spec) first")
+        rows, hist = [], []
+        for rec in records:
+            row = rec["row"]
+            key = spec.task_index((row["run"], row["case"], row["controller"]))
+            rows.append((key, row))
+            if row["run"] < HISTORY_RUNS and rec.get("history"):
+                hist += [(key, name, np.asarray(v, dtype=np.float64).tobytes())
+                         for name, v in rec["history"].items()]
+        return self.store.write(STUDY, rows, hist) if rows else 0
+
+    def rows(self, where: str = "", params: Sequence = ()) -> Iterator[dict]:
+        """Rows in task order, streamed (``where``: an SQL condition, e.g. ``'"run" < ?'``)."""
+        for r in self.store.rows(STUDY, where=where, params=params):
+            r.pop("key")
+            yield r
 
     def load(self) -> list[dict]:
-        """Every record, in task order."""
-        recs = [json.loads(p.read_text()) for p in self.records.glob("run*.json")]
-        return sorted(recs, key=lambda r: r["key"])
+        """Records ``{"key", "row", "history"}`` of runs below :data:`HISTORY_RUNS` (all runs
+        of a campaign that small), in task order: what the band figures read."""
+        hist = dict(self.store.histories(STUDY))
+        out = []
+        for r in self.store.rows(STUDY, where='"run" < ?', params=(HISTORY_RUNS,)):
+            key = r.pop("key")
+            h = {name: np.frombuffer(b, dtype=np.float64).tolist()
+                 for name, b in hist.get(key, {}).items()}
+            out.append({"key": _task_key((r["run"], r["case"], r["controller"])), "row": r,
+                        "history": h})
+        return out
 
 
 # ------------------------------------------------------------------ executors
+
+def _require_dask() -> None:
+    try:
+        import distributed  # noqa: F401
+    except ImportError:
+        raise ValueError('running on Dask needs the dask extra: pip install "hfvctl[dask]"'
+                         ) from None
+
 
 def _local_cluster(workers: int):
     from distributed import LocalCluster
@@ -332,32 +500,45 @@ def _dask_client(scheduler: str, workers: int):
     return Client(scheduler), None
 
 
-def execute(fn: Callable, spec: CampaignSpec, tasks: Sequence, on_done: Callable[[dict], None],
-            workers: int = 1, scheduler: str | None = None) -> None:
+def _chunks(tasks: Iterable, size: int) -> Iterator[list]:
+    it = iter(tasks)
+    while True:
+        chunk = list(islice(it, size))
+        if not chunk:
+            return
+        yield chunk
+
+
+def _run_batch(fn: Callable, spec, tasks: list) -> list:
+    return [fn(spec, task) for task in tasks]
+
+
+#: Tasks in flight per worker: enough to hide a round trip, few enough that nothing grows.
+IN_FLIGHT_PER_WORKER = 4
+
+
+def execute(fn: Callable, spec: CampaignSpec, tasks: Iterable, on_done: Callable[[dict], None],
+            workers: int = 1, scheduler: str | None = None, in_flight: int | None = None,
+            batch: int = 1) -> None:
     """Run ``fn(spec, task)`` for every task and call ``on_done(record)`` as each completes.
 
     Serial for ``workers == 1`` and no scheduler; a process pool for
     ``workers > 1``; Dask distributed when ``scheduler`` is ``"local"`` (a
     ``LocalCluster`` of ``workers`` processes on 127.0.0.1) or the address or
-    scheduler file of a running scheduler. Dask retries the tasks of a lost
-    worker (twice). Ctrl-C cancels what has not finished and re-raises.
-    """
-    if scheduler is not None:
-        from distributed import as_completed
+    scheduler file of a running scheduler.
 
-        client, cluster = _dask_client(scheduler, workers)
-        try:
-            futures = client.map(fn, [spec] * len(tasks), list(tasks), pure=False, retries=2)
-            try:
-                for fut in as_completed(futures):
-                    on_done(fut.result())
-            except BaseException:
-                client.cancel(futures)
-                raise
-        finally:
-            client.close()
-            if cluster is not None:
-                cluster.close()
+    ``tasks`` is consumed lazily: at most ``in_flight`` submissions (default
+    :data:`IN_FLIGHT_PER_WORKER` per worker; on Dask re-read from the
+    scheduler as workers join or leave) are pending at any time, each of
+    ``batch`` tasks, topped up as results arrive. Dask retries the tasks of a
+    lost worker (twice); the store keeps each task once whoever repeats it.
+    Ctrl-C cancels what has not finished and re-raises.
+    """
+    if batch < 1:
+        raise ValueError(f"batch must be >= 1, got {batch!r}")
+    if scheduler is not None:
+        _require_dask()
+        _execute_dask(fn, spec, tasks, on_done, workers, scheduler, in_flight, batch)
         return
     if workers <= 1:
         for task in tasks:
@@ -365,90 +546,204 @@ def execute(fn: Callable, spec: CampaignSpec, tasks: Sequence, on_done: Callable
         return
     from hfvctl._pool import imap_unordered
 
-    results = imap_unordered(_call, [(fn, spec, task) for task in tasks], workers)
+    limit = in_flight or IN_FLIGHT_PER_WORKER * workers
+    results = imap_unordered(_call, ((fn, spec, chunk) for chunk in _chunks(tasks, batch)),
+                             workers, in_flight=limit)
     try:
-        for record in results:
-            on_done(record)
+        for records in results:
+            for record in records:
+                on_done(record)
     finally:
         results.close()  # stops the workers if on_done or Ctrl-C ended the loop early
 
 
+def _execute_dask(fn, spec, tasks, on_done, workers, scheduler, in_flight, batch) -> None:
+    import time
+
+    from dask.base import tokenize
+    from distributed import as_completed
+
+    client, cluster = _dask_client(scheduler, workers)
+    # deterministic keys: a restarted client asking for a task still on the scheduler
+    # attaches to it instead of running it twice
+    token = tokenize(spec.to_toml(), fn.__module__, fn.__qualname__)
+    chunks = _chunks(tasks, batch)
+    ac = as_completed(with_results=False)
+    state = {"limit": in_flight or IN_FLIGHT_PER_WORKER * max(1, workers), "checked": 0.0}
+
+    def limit() -> int:
+        if in_flight is None and time.monotonic() - state["checked"] > 2.0:
+            state["checked"] = time.monotonic()
+            state["limit"] = IN_FLIGHT_PER_WORKER * max(1, sum(client.nthreads().values()))
+        return state["limit"]
+
+    def top_up() -> None:
+        while ac.count() < limit():
+            chunk = next(chunks, None)
+            if chunk is None:
+                return
+            ac.add(client.submit(_run_batch, fn, spec, chunk, retries=2,
+                                 key=f"hfvctl-task-{token}-{spec.task_index(chunk[0])}"))
+
+    try:
+        top_up()
+        for fut in ac:
+            records = fut.result()
+            fut.release()
+            for record in records:
+                on_done(record)
+            top_up()
+    except BaseException:
+        for fut in list(ac.futures):
+            fut.cancel()
+        raise
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+
+
 def _call(args):
-    fn, spec, task = args
-    return fn(spec, task)
+    fn, spec, tasks = args
+    return _run_batch(fn, spec, tasks)
+
+
+#: The client commits the records it has received every this many records or seconds.
+COMMIT_EVERY = (256, 1.0)
 
 
 def run_campaign(spec: CampaignSpec, out: str | os.PathLike[str], workers: int = 1,
                  scheduler: str | None = None,
-                 progress: Callable[[int, int, dict], None] | None = None) -> dict:
+                 progress: Callable[[int, int, dict | None], None] | None = None,
+                 in_flight: int | None = None, batch: int = 1) -> dict:
     """Run (or resume) ``spec`` into ``out`` and write the tables and summary.
 
-    Returns the summary (:func:`summarize`). Records already in ``out`` are
-    not run again; ``progress(done, total, record)`` is called per new record.
+    Returns the summary (:func:`summarize_store`). Tasks already in ``out``'s
+    store are not run again. ``progress(done, total, record)`` is called once
+    with ``record=None`` before the first task is submitted (workers
+    starting), then per new record. ``in_flight`` and ``batch``: see
+    :func:`execute`. Records are committed in transactions of
+    ``COMMIT_EVERY`` records or seconds, and at the end (or on Ctrl-C).
     """
+    import time
+
     if int(workers) < 1:
         raise ValueError(f"workers must be >= 1, got {workers!r}")
+    if scheduler is not None:
+        _require_dask()
     store = CampaignStore(out)
     store.open(spec)
-    done = store.done()
-    todo = [t for t in spec.tasks() if _task_key(t) not in done]
-    total, count = len(spec.tasks()), len(spec.tasks()) - len(todo)
-
-    def on_done(record):
-        nonlocal count
-        store.write(record)
-        count += 1
+    try:
+        count = store.count()
+        total = spec.n_tasks
         if progress is not None:
-            progress(count, total, record)
+            progress(count, total, None)
+        buffer: list[dict] = []
+        last = time.monotonic()
 
-    if todo:
-        execute(run_record, spec, todo, on_done, workers, scheduler)
-    return finish(store)
+        def flush() -> None:
+            nonlocal last
+            store.write_many(buffer)
+            buffer.clear()
+            last = time.monotonic()
+
+        def on_done(record):
+            nonlocal count
+            buffer.append(record)
+            count += 1
+            if len(buffer) >= COMMIT_EVERY[0] or time.monotonic() - last >= COMMIT_EVERY[1]:
+                flush()
+            if progress is not None:
+                progress(count, total, record)
+
+        if count < total:
+            try:
+                execute(run_record, spec, store.pending(spec), on_done, workers, scheduler,
+                        in_flight, batch)
+            finally:
+                flush()  # what has arrived is kept, also on Ctrl-C
+        return finish(store)
+    finally:
+        store.close()
 
 
 def finish(store: CampaignStore) -> dict:
-    """Write ``runs.csv`` (and ``runs.parquet`` with pyarrow) and ``summary.json``."""
-    records = store.load()
-    rows = [r["row"] for r in records]
-    atomic_write_text(store.dir / "runs.csv", rows_to_csv(rows))
+    """Write ``runs.csv`` (and ``runs.parquet`` with pyarrow) and ``summary.json`` from the
+    store, streaming: memory does not grow with the number of rows."""
+    columns = store.store.columns(STUDY)
+    _write_csv(store, columns, store.dir / "runs.csv")
     try:
-        import pyarrow as pa
-        import pyarrow.parquet as pq
-
-        from hfvctl._io import atomic_write
-
-        table = pa.Table.from_pylist(_uniform_rows(rows))
-        atomic_write(store.dir / "runs.parquet", lambda tmp: pq.write_table(table, tmp))
+        import pyarrow  # noqa: F401
     except ImportError:
         pass
-    summary = summarize(rows)
+    else:
+        _write_parquet(store, columns, store.dir / "runs.parquet")
+    summary = summarize_store(store)
     atomic_write_text(store.dir / "summary.json",
                       json.dumps(summary, indent=2, allow_nan=True) + "\n")
     return summary
+
+
+def _cell(v) -> str:
+    if v is None:
+        return ""
+    return repr(v) if isinstance(v, float) else str(v)
+
+
+def _write_csv(store: CampaignStore, columns: dict[str, str], path: Path) -> None:
+    from hfvctl._io import atomic_write
+
+    names = _ordered(columns)
+
+    def write(tmp):
+        with open(tmp, "w", newline="") as f:
+            w = csv.writer(f, lineterminator="\n")
+            w.writerow(names)
+            for r in store.rows():
+                w.writerow([_cell(r.get(c)) for c in names])
+    atomic_write(path, write)
+
+
+def _write_parquet(store: CampaignStore, columns: dict[str, str], path: Path) -> None:
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    from hfvctl._io import atomic_write
+
+    names = _ordered(columns)
+    types = {"TEXT": pa.string(), "INTEGER": pa.int64(), "REAL": pa.float64(),
+             "BOOLEAN": pa.bool_()}
+    schema = pa.schema([(c, types[columns[c]]) for c in names])
+
+    def write(tmp):
+        with pq.ParquetWriter(tmp, schema) as w:
+            for chunk in _chunks(store.rows(), 65536):
+                w.write_table(pa.Table.from_pylist(chunk, schema=schema))
+    atomic_write(path, write)
+
+
+def _ordered(columns: Iterable[str]) -> list[str]:
+    # the fixed columns, then the figures, then the param.* values (as runs.csv always had)
+    cols = list(ROW_COLUMNS) + [c for c in columns if c not in ROW_COLUMNS]
+    return [c for c in cols if not c.startswith("param.")] + \
+        sorted(c for c in cols if c.startswith("param."))
 
 
 def _columns(rows: Iterable[dict]) -> list[str]:
     cols = list(ROW_COLUMNS)
     for row in rows:
         cols += [k for k in row if k not in cols]
-    params = sorted(c for c in cols if c.startswith("param."))
-    return [c for c in cols if not c.startswith("param.")] + params
-
-
-def _uniform_rows(rows: list[dict]) -> list[dict]:
-    cols = _columns(rows)
-    return [{c: r.get(c) for c in cols} for r in rows]
+    return _ordered(cols)
 
 
 def rows_to_csv(rows: list[dict]) -> str:
-    """``runs.csv`` text: one row per run, floats to the last bit (repr)."""
+    """``runs.csv`` text of a list of rows: one row per run, floats to the last bit (repr)."""
     cols = _columns(rows)
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(cols)
     for r in rows:
-        w.writerow(["" if r.get(c) is None else repr(r[c]) if isinstance(r.get(c), float)
-                    else r[c] for c in cols])
+        w.writerow([_cell(r.get(c)) for c in cols])
     return buf.getvalue()
 
 
@@ -481,9 +776,16 @@ def _quantiles(values) -> dict[str, float | None]:
     return {"p5": float(q[0]), "p50": float(q[1]), "p95": float(q[2])}
 
 
-def summarize(rows: list[dict]) -> dict:
+def _abs(x):
+    return None if x is None else abs(x)
+
+
+def summarize(rows: Iterable[dict]) -> dict:
     """Per ``case/controller``: counts, % ok / diverged / no_trim / accurate / chattering,
-    and the 5, 50, 95 % quantiles of |e_V(T)|, |e_h(T)|, max |e_h| after 20 s (ok runs)."""
+    and the 5, 50, 95 % quantiles of |e_V(T)|, |e_h(T)|, max |e_h| after 20 s (ok runs).
+
+    For rows in memory; :func:`summarize_store` computes the same from a store, streaming.
+    """
     groups: dict[str, list[dict]] = {}
     for r in rows:
         groups.setdefault(f"{r['case']}/{r['controller']}", []).append(r)
@@ -491,7 +793,8 @@ def summarize(rows: list[dict]) -> dict:
     for key, rs in sorted(groups.items()):
         n = len(rs)
         ok = [r for r in rs if r["status"] == "ok"]
-        accurate = [r for r in ok if abs(r["e_V_final"]) <= ACCURATE_E_V and not r["chattering"]]
+        accurate = [r for r in ok if r["e_V_final"] is not None
+                    and abs(r["e_V_final"]) <= ACCURATE_E_V and not r["chattering"]]
         out[key] = {
             "runs": n,
             "pct_ok": 100.0 * len(ok) / n,
@@ -499,9 +802,65 @@ def summarize(rows: list[dict]) -> dict:
             "pct_no_trim": 100.0 * sum(r["status"] == "no_trim" for r in rs) / n,
             "pct_accurate_velocity": 100.0 * len(accurate) / n,
             "pct_chattering": 100.0 * sum(bool(r["chattering"]) for r in rs) / n,
-            "abs_e_V_final": _quantiles(abs(r["e_V_final"]) for r in ok),
-            "abs_e_h_final": _quantiles(abs(r["e_h_final"]) for r in ok),
+            "abs_e_V_final": _quantiles(_abs(r["e_V_final"]) for r in ok),
+            "abs_e_h_final": _quantiles(_abs(r["e_h_final"]) for r in ok),
             "max_abs_e_h_after_20s": _quantiles(r["max_abs_e_h_after_20s"] for r in ok),
+        }
+    return out
+
+
+def _store_quantiles(store, case: str, controller: str, column: str) -> dict:
+    """numpy's linear-rule 5/50/95 % quantiles of |column| over the ok rows of a group, from
+    one sorted scan (SQLite's sorter spills to disk: memory does not grow with the rows)."""
+    where = ('study = ? AND "case" = ? AND "controller" = ? AND "status" = \'ok\' '
+             f'AND "{column}" IS NOT NULL AND abs("{column}") < 1e999')
+    args = (STUDY, case, controller)
+    k = store.query(f"SELECT count(*) FROM evaluations WHERE {where}", args).fetchone()[0]
+    if not k:
+        return {"p5": None, "p50": None, "p95": None}
+    qs = {"p5": 0.05, "p50": 0.5, "p95": 0.95}
+    pos = {name: (k - 1) * q for name, q in qs.items()}
+    ranks = {r for p in pos.values() for r in (math.floor(p), min(math.floor(p) + 1, k - 1))}
+    top, at = max(ranks), {}
+    cur = store.query(f'SELECT abs("{column}") AS v FROM evaluations WHERE {where} ORDER BY v',
+                      args)
+    for i, (v,) in enumerate(cur):
+        if i in ranks:
+            at[i] = v
+        if i >= top:
+            break
+    cur.close()
+    out = {}
+    for name, p in pos.items():
+        lo = math.floor(p)
+        a, b = at[lo], at[min(lo + 1, k - 1)]
+        out[name] = float(a + (b - a) * (p - lo))
+    return out
+
+
+def summarize_store(store: CampaignStore) -> dict:
+    """:func:`summarize` of a campaign's store, by SQL and sorted scans: memory bounded
+    independently of the number of rows."""
+    db = store.store
+    groups = db.query(
+        'SELECT "case", "controller", count(*), sum("status" = \'ok\'), '
+        'sum("status" IN (\'diverged\', \'failed\')), sum("status" = \'no_trim\'), '
+        'sum("status" = \'ok\' AND abs("e_V_final") <= ? AND NOT coalesce("chattering", 0)), '
+        'sum(coalesce("chattering", 0) != 0) FROM evaluations WHERE study = ? '
+        'GROUP BY "case", "controller"', (ACCURATE_E_V, STUDY)).fetchall()
+    out = {}
+    for case, ctrl, n, ok, div, no_trim, accurate, chat in sorted(
+            groups, key=lambda g: f"{g[0]}/{g[1]}"):
+        out[f"{case}/{ctrl}"] = {
+            "runs": n,
+            "pct_ok": 100.0 * ok / n,
+            "pct_diverged": 100.0 * div / n,
+            "pct_no_trim": 100.0 * no_trim / n,
+            "pct_accurate_velocity": 100.0 * accurate / n,
+            "pct_chattering": 100.0 * chat / n,
+            **{name: _store_quantiles(db, case, ctrl, col) for name, col in (
+                ("abs_e_V_final", "e_V_final"), ("abs_e_h_final", "e_h_final"),
+                ("max_abs_e_h_after_20s", "max_abs_e_h_after_20s"))},
         }
     return out
 

@@ -433,30 +433,47 @@ def cmd_reproduce(args) -> int:
 
 
 class _CampaignProgress:
-    """A tqdm bar with ETA on a terminal; a line every few seconds otherwise."""
+    """A tqdm bar with ETA on a terminal; otherwise a line at the start (``0/n``, workers
+    starting) and every few seconds with runs/s and the ETA."""
 
-    def __init__(self, label: str, every: float = 5.0):
-        self.label, self.every, self.bar, self.next = label, every, None, 0.0
+    def __init__(self, label: str, what: str = "", every: float = 5.0):
+        self.label, self.what, self.every, self.bar, self.next = label, what, every, None, 0.0
+        self.start = self.first = None
 
-    def __call__(self, done: int, total: int, record: dict) -> None:
+    def __call__(self, done: int, total: int, record: dict | None) -> None:
         import time
 
-        if sys.stdout.isatty():
-            if self.bar is None:
+        now = time.monotonic()
+        if record is None:  # before the first task: say so at once, whatever n is
+            self.start, self.first = now, done
+            if sys.stdout.isatty():
                 from tqdm import tqdm
 
-                self.bar = tqdm(total=total, initial=done - 1, desc=self.label, unit="run")
+                self.bar = tqdm(total=total, initial=done, desc=self.label, unit="run")
+            print(f"  {self.label}: {done}/{total} runs ({self.what})", flush=True)
+            self.next = now + self.every
+            return
+        if self.bar is not None:
             self.bar.update(1)
             return
-        now = time.monotonic()
         if now >= self.next or done == total:
             self.next = now + self.every
-            print(f"  {self.label}: {done}/{total} runs ({record['key']}: "
-                  f"{record['row']['status']})", flush=True)
+            rate = (done - self.first) / max(now - self.start, 1e-9)
+            eta = (total - done) / rate if rate > 0 else math.inf
+            print(f"  {self.label}: {done}/{total} runs, {rate:.3g} runs/s, ETA "
+                  f"{_duration(eta)} ({record['key']}: {record['row']['status']})", flush=True)
 
     def close(self) -> None:
         if self.bar is not None:
             self.bar.close()
+
+
+def _duration(s: float) -> str:
+    if not math.isfinite(s):
+        return "?"
+    s = int(round(s))
+    d, rest = divmod(s, 86400)
+    return (f"{d}d " if d else "") + f"{rest // 3600:d}:{rest % 3600 // 60:02d}:{rest % 60:02d}"
 
 
 def _campaign_spec(args, dispersion):
@@ -465,7 +482,8 @@ def _campaign_spec(args, dispersion):
     return CampaignSpec(n=args.n, seed=args.seed, cases=args.cases,
                         controllers=args.controllers, preset=args.preset,
                         dispersion=dispersion, disturbances=_disturbances(args),
-                        t_final=args.t_final, solver=_solver(args),
+                        t_final=args.t_final, sample_rate=args.sample_rate,
+                        solver=_solver(args),
                         design_model=args.design_model, actuator_blocks=_actuator_blocks(args))
 
 
@@ -481,8 +499,16 @@ def cmd_campaign(args) -> int:
     if args.backend != "fast":
         raise ValueError("campaign runs on the fast backend; --backend interconnect is not "
                          "supported here")
-    if args.workers < 1:
+    if args.workers is not None and args.workers < 1:
         raise ValueError(f"--workers must be >= 1, got {args.workers}")
+    if args.scheduler not in (None, "local") and args.workers is not None:
+        raise ValueError("--workers sizes a local process pool or LocalCluster; with --scheduler "
+                         f"{args.scheduler} the cluster's own workers run the tasks")
+    workers = args.workers or max(1, min(2, os.cpu_count() or 1))
+    if args.scheduler is not None:
+        from hfvctl.campaign import _require_dask
+
+        _require_dask()
     if args.sweep:
         try:
             levels = [_finite_float(v.strip().rstrip("%")) for v in args.sweep.split(",")]
@@ -496,9 +522,13 @@ def cmd_campaign(args) -> int:
     out = Path(args.out)
     summaries = {}
     for name, spec in specs.items():
-        progress = _CampaignProgress(name or "campaign")
+        what = ("serial" if workers == 1 and args.scheduler is None else
+                f"starting {workers} worker processes" if args.scheduler is None else
+                f"starting a LocalCluster of {workers} workers" if args.scheduler == "local"
+                else f"connecting to {args.scheduler}")
+        progress = _CampaignProgress(name or "campaign", what)
         try:
-            summaries[name] = run_campaign(spec, out / name, args.workers, args.scheduler,
+            summaries[name] = run_campaign(spec, out / name, workers, args.scheduler,
                                            progress)
         except KeyboardInterrupt:
             progress.close()
@@ -507,11 +537,17 @@ def cmd_campaign(args) -> int:
             return EXIT_INTERRUPTED
         progress.close()
         if not args.no_figures:
-            from hfvctl.campaign import CampaignStore, read_rows
+            from hfvctl.campaign import HISTORY_RUNS, CampaignStore
             from hfvctl.figures import figure_campaign, save_figure
 
-            rows = read_rows(out / name / "runs.csv")
-            save_figure(figure_campaign(rows, CampaignStore(out / name).load()),
+            # the figure reads the bounded subset of runs that keep histories
+            store = CampaignStore(out / name)
+            try:
+                records = store.load()
+            finally:
+                store.close()
+            save_figure(figure_campaign([r["row"] for r in records], records,
+                                        n_samples=spec.n, shown=min(spec.n, HISTORY_RUNS)),
                         out / name / "campaign.png")
         table = summary_table(summaries[name])
         from hfvctl._io import atomic_write_text
@@ -627,7 +663,9 @@ def _parser() -> argparse.ArgumentParser:
     sp.add_argument("--sweep", metavar="LEVELS", help="levels in percent, e.g. 0,5,10,20")
     sp.add_argument("--disturbance", metavar="FILE", help="disturbance profiles (TOML)")
     sp.add_argument("--design-model", choices=["nominal", "truth"], default="nominal")
-    sp.add_argument("--workers", type=int, default=max(1, min(2, os.cpu_count() or 1)))
+    sp.add_argument("--workers", type=int, default=None,
+                    help="worker processes of the local pool or LocalCluster (default "
+                         "min(2, CPUs); 1: serial)")
     sp.add_argument("--scheduler", metavar="ADDRESS|FILE|local",
                     help="run on Dask: 'local' starts a LocalCluster on 127.0.0.1")
 

@@ -258,9 +258,14 @@ def plot_burst_correlations(ax, correlations: list[tuple[str, float]]):
     return ax
 
 
-def figure_campaign(rows: list[dict], records: list[dict]):
+def figure_campaign(rows: list[dict], records: list[dict], n_samples: int | None = None,
+                    shown: int | None = None):
     """A campaign on one page: per case, |e_V|(t) and |e_h|(t) bands, the CDF of |e_V(T)|,
-    and the parameters most correlated with bursts."""
+    and the parameters most correlated with bursts.
+
+    ``rows`` and ``records`` may be a subset (the first ``shown`` of
+    ``n_samples`` truth samples, :data:`hfvctl.campaign.HISTORY_RUNS`): the
+    title says so."""
     from hfvctl.campaign import burst_correlations
 
     cases = sorted({r["case"] for r in rows})
@@ -282,8 +287,9 @@ def figure_campaign(rows: list[dict], records: list[dict]):
         for a in axes[i, :2]:
             a.set_xlabel("t [s]")
         axes[i, 0].legend(fontsize=8)
-    n = len({r["run"] for r in rows})
-    fig.suptitle(f"Campaign: {n} truth samples")
+    n = len({r["run"] for r in rows}) if n_samples is None else n_samples
+    part = f" (the first {shown} shown)" if shown is not None and shown < n else ""
+    fig.suptitle(f"Campaign: {n} truth samples{part}")
     return fig
 
 

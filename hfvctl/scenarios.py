@@ -54,9 +54,14 @@ from hfvctl.params import HFVParams
 from hfvctl.trim import NoTrimError
 
 __all__ = ["SolverSettings", "Envelope", "Scenario", "SimulationResult", "run", "BACKENDS",
-           "METHODS", "SimulationDiverged"]
+           "METHODS", "SimulationDiverged", "MAX_SAMPLES"]
 
 BACKENDS = ("interconnect", "fast")
+
+
+#: Most output samples (t_final × sample_rate) a run may hold: each costs 536 bytes (t, 27
+#: states and 38 outputs as float64), so 2e6 samples are about 1 GB before any metric.
+MAX_SAMPLES = 2_000_000
 
 
 @dataclass(frozen=True)
@@ -151,6 +156,12 @@ class Scenario:
         _positive("Scenario", "V_c", self.V_c)
         _positive("Scenario", "V0", self.V0)
         _positive("Scenario", "servo_tau", self.servo_tau)
+        samples = self.t_final * self.sample_rate
+        if samples > MAX_SAMPLES:  # refused before anything is allocated
+            raise ValueError(f"t_final × sample_rate = {self.t_final:g} s × {self.sample_rate:g}"
+                             f" Hz = {samples:.3g} output samples; a run holds at most "
+                             f"{MAX_SAMPLES:.0e} in memory (≈ {MAX_SAMPLES * 536 / 1e9:.1f} GB "
+                             "of states and outputs): shorten t_final or lower sample_rate")
         for n in ("h_c", "h0", "d_V", "d_gamma", "d_Q"):
             v = getattr(self, n)
             if not isinstance(v, (int, float)) or not math.isfinite(v):
