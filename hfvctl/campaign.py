@@ -566,7 +566,9 @@ def _execute_dask(fn, spec, tasks, on_done, workers, scheduler, in_flight, batch
     client, cluster = _dask_client(scheduler, workers)
     # deterministic keys: a restarted client asking for a task still on the scheduler
     # attaches to it instead of running it twice
-    token = tokenize(spec.to_toml(), fn.__module__, fn.__qualname__)
+    token = tokenize(spec.to_toml() if hasattr(spec, "to_toml") else repr(spec),
+                     fn.__module__, fn.__qualname__)
+    index = spec.task_index if hasattr(spec, "task_index") else repr
     chunks = _chunks(tasks, batch)
     ac = as_completed(with_results=False)
     state = {"limit": in_flight or IN_FLIGHT_PER_WORKER * max(1, workers), "checked": 0.0}
@@ -583,7 +585,7 @@ def _execute_dask(fn, spec, tasks, on_done, workers, scheduler, in_flight, batch
             if chunk is None:
                 return
             ac.add(client.submit(_run_batch, fn, spec, chunk, retries=2,
-                                 key=f"hfvctl-task-{token}-{spec.task_index(chunk[0])}"))
+                                 key=f"hfvctl-task-{token}-{index(chunk[0])}"))
 
     try:
         top_up()

@@ -10,6 +10,7 @@ import math
 import os
 import shutil
 import signal
+import sqlite3
 import subprocess
 import sys
 import time
@@ -109,6 +110,21 @@ def test_separate_dask_scheduler_and_worker_give_the_same_rows(serial, tmp_path)
 
 
 _CLI = [sys.executable, "-m", "hfvctl.cli"]
+
+
+def _stored(out) -> int:
+    """Rows committed in a campaign's store, read by another process while it runs."""
+    path = out / "store.sqlite"
+    if not path.exists():
+        return 0
+    try:
+        con = sqlite3.connect(f"file:{path}?mode=ro", uri=True, timeout=5)
+        try:
+            return con.execute("SELECT count(*) FROM evaluations").fetchone()[0]
+        finally:
+            con.close()
+    except sqlite3.OperationalError:  # created but no table yet
+        return 0
 _INTERRUPT_ARGS = ["campaign", "--n", "8", "--seed", "5", "--t-final", "30", "--workers", "1",
                    "--dispersion", "5%", "--no-figures"]
 
@@ -127,15 +143,14 @@ def test_interrupted_campaign_resumes_without_losing_or_repeating_runs(
     out = tmp_path / "c"
     proc = subprocess.Popen(_CLI + _INTERRUPT_ARGS + ["--out", str(out)],
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-    records = out / "records"
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline:
-        if records.is_dir() and len(list(records.glob("run*.json"))) >= 3:
+        if _stored(out) >= 3:
             break
         time.sleep(0.02)
     proc.send_signal(sig)
     _, err = proc.communicate(timeout=120)
-    done = len(list(records.glob("run*.json")))
+    done = _stored(out)
     assert 3 <= done < 16, done      # interrupted part-way
     if sig == signal.SIGINT:
         assert proc.returncode == 130
