@@ -84,7 +84,8 @@ def test_separate_dask_scheduler_and_worker_give_the_same_rows(serial, tmp_path)
     sched_file = tmp_path / "scheduler.json"
     procs = [subprocess.Popen([dask, "scheduler", "--host", "127.0.0.1", "--port", "0",
                                "--no-dashboard", "--scheduler-file", str(sched_file)],
-                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)]
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                              env=_env())]
     try:
         deadline = time.monotonic() + 60
         while not sched_file.exists() and time.monotonic() < deadline:
@@ -93,7 +94,8 @@ def test_separate_dask_scheduler_and_worker_give_the_same_rows(serial, tmp_path)
         procs.append(subprocess.Popen([dask, "worker", "--scheduler-file", str(sched_file),
                                        "--nworkers", "1", "--nthreads", "1", "--no-dashboard",
                                        "--host", "127.0.0.1"],
-                                      stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+                                      stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                              env=_env()))
         address = json.loads(sched_file.read_text())["address"]
         assert address.startswith("tcp://127.0.0.1:")
         out = tmp_path / "out"
@@ -110,6 +112,16 @@ def test_separate_dask_scheduler_and_worker_give_the_same_rows(serial, tmp_path)
 
 
 _CLI = [sys.executable, "-m", "hfvctl.cli"]
+
+
+def _env() -> dict:
+    """The environment of a dask scheduler / worker started here: they import the hfvctl
+    under test (a worktree may not be the installed one)."""
+    import hfvctl
+
+    root = os.path.dirname(os.path.dirname(hfvctl.__file__))
+    return {**os.environ, "PYTHONPATH": os.pathsep.join(
+        [root] + [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p])}
 
 
 def _stored(out) -> int:

@@ -36,6 +36,16 @@ from hfvctl.store import Store
 _CLI = [sys.executable, "-m", "hfvctl.cli"]
 
 
+def _env() -> dict:
+    """The environment of a dask scheduler / worker started here: they import the hfvctl
+    under test (a worktree may not be the installed one)."""
+    import hfvctl
+
+    root = os.path.dirname(os.path.dirname(hfvctl.__file__))
+    return {**os.environ, "PYTHONPATH": os.pathsep.join(
+        [root] + [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p])}
+
+
 def _stored(out) -> int:
     path = out / "store.sqlite"
     if not path.exists():
@@ -440,18 +450,21 @@ def test_dask_worker_and_client_sigkilled_then_rerun_stores_every_task_once(tmp_
     sched_file = tmp_path / "scheduler.json"
     procs = [subprocess.Popen([dask, "scheduler", "--host", "127.0.0.1", "--port", "0",
                                "--no-dashboard", "--scheduler-file", str(sched_file)],
-                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)]
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                              env=_env())]
     try:
         _wait(sched_file.exists, 60, "the scheduler")
         address = json.loads(sched_file.read_text())["address"]
         for _ in range(2):  # no nanny: a SIGKILL is the end of that worker
             procs.append(subprocess.Popen(
                 [dask, "worker", address, "--no-nanny", "--nthreads", "1", "--no-dashboard",
-                 "--host", "127.0.0.1"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+                 "--host", "127.0.0.1"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                              env=_env()))
         out = tmp_path / "out"
         client = subprocess.Popen(_CLI + _KILL_ARGS + ["--scheduler", address, "--out",
                                                        str(out)],
-                                  stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                                  stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                                  env=_env())
         first = client.stdout.readline()
         assert first.strip() == f"campaign: 0/40 runs (connecting to {address})"
         _wait(lambda: _stored(out) >= 4, 180, "4 rows")
@@ -463,7 +476,7 @@ def test_dask_worker_and_client_sigkilled_then_rerun_stores_every_task_once(tmp_
         half = _stored(out)
         assert 20 <= half < 40, half
         again = subprocess.run(_CLI + _KILL_ARGS + ["--scheduler", address, "--out", str(out)],
-                               capture_output=True, text=True, timeout=600)
+                               capture_output=True, text=True, timeout=600, env=_env())
         assert again.returncode == 0, again.stderr
         assert f"campaign: {half}/40 runs" in again.stdout.splitlines()[0]
         rows = read_rows(out / "runs.csv")

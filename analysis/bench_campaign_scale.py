@@ -1,0 +1,249 @@
+"""Benchmark: campaigns at scale (issue 15). Three parts, each into analysis/results/.
+
+``first-line``
+    ``hfvctl campaign --n N`` for N = 10⁶ and 10⁸ (serial and on a Dask
+    LocalCluster): seconds from the start of the process to its first progress
+    line (``0/N runs``); then SIGINT.
+``scale``
+    ``hfvctl campaign --n N --controllers aatc --t-final T --scheduler local
+    --workers 2 --no-figures``: the client process's RSS sampled every second
+    (peak, and peak after the first minute), the time to the first progress
+    line, the run rate, the sum of the per-run times against the wall time;
+    then the store's write rate for records of the same shape, in the
+    client's batches.
+``store``
+    a synthetic store of ``--rows`` rows (the columns of a real campaign,
+    random values): the resume check (open, compare the spec, count, walk the
+    pending tasks: none) and ``summary.json``, ``runs.csv``, ``runs.parquet``,
+    each timed, in a fresh process whose peak RSS is reported; then the same
+    ``hfvctl campaign`` command rerun on it end to end.
+
+    nice -n 10 python analysis/bench_campaign_scale.py first-line
+    nice -n 10 python analysis/bench_campaign_scale.py scale --n 50000 --t-final 0.5
+    nice -n 10 python analysis/bench_campaign_scale.py store --rows 1000000
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import resource
+import signal
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+RESULTS = Path(__file__).parent / "results"
+CLI = [sys.executable, "-m", "hfvctl.cli"]
+
+
+def _save(name: str, report: dict) -> None:
+    RESULTS.mkdir(exist_ok=True)
+    tmp = RESULTS / f"{name}.json.tmp"
+    tmp.write_text(json.dumps(report, indent=2) + "\n")
+    os.replace(tmp, RESULTS / f"{name}.json")
+    print(json.dumps(report, indent=2))
+
+
+def _rss_mb(pid: int, field: str = "VmRSS") -> float | None:
+    try:
+        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+            if line.startswith(field + ":"):
+                return int(line.split()[1]) / 1024
+    except OSError:
+        return None
+    return None
+
+
+def first_line(args) -> dict:
+    report = {}
+    for n in (10 ** 6, 10 ** 8):
+        for how, extra in (("serial", ["--workers", "1"]),
+                           ("dask_local", ["--scheduler", "local", "--workers", "2"])):
+            with tempfile.TemporaryDirectory() as tmp:
+                t0 = time.monotonic()
+                p = subprocess.Popen(CLI + ["campaign", "--n", str(n), "--t-final", "1",
+                                            "--no-figures", "--out", tmp] + extra,
+                                     stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
+                                     text=True)
+                line = p.stdout.readline().strip()
+                dt = time.monotonic() - t0
+                second = p.stdout.readline().strip()  # the first rate line (5 s later)
+                dt2 = time.monotonic() - t0
+                p.send_signal(signal.SIGINT)
+                p.communicate(timeout=120)
+                report[f"n={n:.0e} {how}"] = {"first_line_s": dt, "first_line": line,
+                                              "second_line_s": dt2, "second_line": second,
+                                              "exit": p.returncode}
+                print(report[f"n={n:.0e} {how}"], flush=True)
+    return report
+
+
+def scale(args) -> dict:
+    from hfvctl.campaign import CampaignSpec, CampaignStore
+
+    out = Path(args.out or tempfile.mkdtemp(prefix="hfvctl-scale-"))
+    argv = CLI + ["campaign", "--n", str(args.n), "--controllers", "aatc", "--t-final",
+                  str(args.t_final), "--scheduler", "local", "--workers", "2", "--no-figures",
+                  "--out", str(out)]
+    t0 = time.monotonic()
+    p = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    samples: list[tuple[float, float]] = []
+    lines: list[tuple[float, str]] = []
+
+    def read():
+        for line in p.stdout:
+            lines.append((time.monotonic() - t0, line.rstrip()))
+    reader = threading.Thread(target=read, daemon=True)
+    reader.start()
+    while p.poll() is None:
+        rss = _rss_mb(p.pid)
+        if rss is not None:
+            samples.append((time.monotonic() - t0, rss))
+        time.sleep(1.0)
+    reader.join(timeout=10)
+    wall = time.monotonic() - t0
+    err = p.stderr.read()
+    spec = CampaignSpec(n=args.n, controllers=("aatc",), t_final=args.t_final)
+    store = CampaignStore(out)
+    store.open(spec)
+    count = store.count()
+    busy = store.store.query("SELECT sum(wall_time_s) FROM evaluations").fetchone()[0]
+    statuses = dict(store.store.query("SELECT status, count(*) FROM evaluations GROUP BY 1"))
+    # the store's write rate for records of this shape, in the client's batch size
+    sample = [{"row": r, "history": {}} for r, _ in zip(store.rows(), range(256))]
+    size_mb = (out / "store.sqlite").stat().st_size / 1e6
+    store.close()
+    wspec = CampaignSpec(n=200 * 256, controllers=("aatc",), t_final=args.t_final)
+    with tempfile.TemporaryDirectory() as tmp:
+        ws = CampaignStore(tmp)
+        ws.open(wspec)
+        tw = time.perf_counter()
+        for b in range(200):
+            ws.write_many([{"row": {**r["row"], "run": b * 256 + i}, "history": r["history"]}
+                           for i, r in enumerate(sample)])
+        write_rate = 200 * 256 / (time.perf_counter() - tw)
+        ws.close()
+    after = [r for t, r in samples if t >= 60.0]
+    first = next((t for t, line in lines if "runs (" in line and "/" in line), None)
+    run_rate = count / wall
+    report = {
+        "command": " ".join(argv[2:]), "exit": p.returncode, "stderr": err[-2000:],
+        "runs": count, "statuses": statuses, "wall_s": wall, "runs_per_s": run_rate,
+        "sum_run_s": busy, "mean_run_s": busy / max(count, 1),
+        "ideal_wall_s_on_2_workers": busy / 2, "wall_over_ideal": wall / (busy / 2),
+        "first_progress_line_s": first, "first_progress_line": lines[0][1] if lines else None,
+        "client_peak_rss_mb": max(r for _, r in samples),
+        "client_peak_rss_after_60s_mb": max(after) if after else None,
+        "client_rss_at_60s_mb": after[0] if after else None,
+        "client_rss_last_mb": samples[-1][1],
+        "rss_samples_every_30s": [(round(t), round(r, 1)) for t, r in samples[::30]],
+        "store_write_rows_per_s": write_rate, "store_write_over_run_rate": write_rate / run_rate,
+        "store_mb": size_mb, "store_bytes_per_row": size_mb * 1e6 / max(count, 1),
+        "progress_lines": [line for _, line in lines[:3]] + [line for _, line in lines[-2:]],
+        "cpu_count": os.cpu_count(),
+    }
+    return report
+
+
+_CHILD = r"""
+import json, resource, sys, time
+from hfvctl.campaign import CampaignSpec, CampaignStore, finish, summarize_store, _write_csv, \
+    _write_parquet, STUDY
+import hfvctl.campaign as c
+spec = CampaignSpec(n=int(sys.argv[2]), controllers=("aatc", "catc"), t_final=0.5)
+out = {}
+t = time.perf_counter()
+store = CampaignStore(sys.argv[1]); store.open(spec)
+done = store.count(); pending = sum(1 for _ in store.pending(spec))
+out["resume_check_s"] = time.perf_counter() - t
+out["done"], out["pending"] = done, pending
+t = time.perf_counter(); summary = summarize_store(store)
+c.atomic_write_text(store.dir / "summary.json", json.dumps(summary, indent=2) + "\n")
+out["summary_json_s"] = time.perf_counter() - t
+cols = store.store.columns(STUDY)
+t = time.perf_counter(); _write_csv(store, cols, store.dir / "runs.csv")
+out["runs_csv_s"] = time.perf_counter() - t
+t = time.perf_counter(); _write_parquet(store, cols, store.dir / "runs.parquet")
+out["runs_parquet_s"] = time.perf_counter() - t
+out["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+print(json.dumps(out))
+"""
+
+
+def store_bench(args) -> dict:
+    import numpy as np
+
+    from hfvctl.campaign import CampaignSpec, CampaignStore
+
+    n = args.rows // 2
+    spec = CampaignSpec(n=n, controllers=("aatc", "catc"), t_final=0.5)
+    cols = spec.columns()
+    rng = np.random.default_rng(0)
+    with tempfile.TemporaryDirectory() as tmp:
+        store = CampaignStore(tmp)
+        store.open(spec)
+        t0 = time.perf_counter()
+        batch = []
+        statuses = ("ok",) * 8 + ("diverged", "no_trim")
+        for i, case, k in spec.tasks():
+            row = {c: float(v) for c, v in zip(cols, rng.standard_normal(len(cols)))}
+            row.update(run=i, case=case, controller=k, status=statuses[i % 10],
+                       chattering=bool(i % 7 == 0), chattering_reason="none", diverged_at=None,
+                       rhs_evaluations=1000)
+            batch.append({"row": row, "history": {}})
+            if len(batch) == 10000:
+                store.write_many(batch)
+                batch = []
+        store.write_many(batch)
+        store.close()
+        fill = time.perf_counter() - t0
+        size = (Path(tmp) / "store.sqlite").stat().st_size / 1e6
+        wrap = ("import resource, subprocess, sys; subprocess.run(sys.argv[1:], check=True); "
+                "print(resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024)")
+        r = subprocess.run([sys.executable, "-c", wrap, sys.executable, "-c", _CHILD, tmp,
+                            str(n)], capture_output=True, text=True, check=True)
+        child = json.loads(r.stdout.splitlines()[0])
+        t0 = time.perf_counter()
+        r2 = subprocess.run([sys.executable, "-c", wrap] + CLI + [
+            "campaign", "--n", str(n), "--controllers", "aatc,catc", "--t-final", "0.5",
+            "--out", tmp], capture_output=True, text=True)
+        rerun = time.perf_counter() - t0
+        return {"rows": 2 * n, "columns": len(cols), "fill_s": fill, "store_mb": size,
+                "steps": child, "cli_rerun": {"wall_s": rerun, "exit": r2.returncode,
+                                              "peak_rss_mb": float(r2.stdout.splitlines()[-1])
+                                              if r2.returncode == 0 else None,
+                                              "stderr": r2.stderr[-500:],
+                                              "note": "same command again: spec check, count, "
+                                                      "runs.csv, runs.parquet, summary.json, "
+                                                      "figure of the first 1000 runs"}}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    sub = ap.add_subparsers(dest="what", required=True)
+    sub.add_parser("first-line")
+    sp = sub.add_parser("scale")
+    sp.add_argument("--n", type=int, default=50000)
+    sp.add_argument("--t-final", type=float, default=0.5)
+    sp.add_argument("--out", default=None)
+    sp = sub.add_parser("store")
+    sp.add_argument("--rows", type=int, default=1_000_000)
+    args = ap.parse_args(argv)
+    if args.what == "first-line":
+        _save("bench_campaign_first_line", first_line(args))
+    elif args.what == "scale":
+        _save(f"bench_campaign_scale_n{args.n}", scale(args))
+    else:
+        _save("bench_campaign_store", store_bench(args))
+    print("bench peak rss (this process) MB",
+          resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
