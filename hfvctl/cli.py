@@ -438,14 +438,14 @@ class _CampaignProgress:
 
     def __init__(self, label: str, what: str = "", every: float = 5.0):
         self.label, self.what, self.every, self.bar, self.next = label, what, every, None, 0.0
-        self.start = self.first = None
+        self.start = self.t1 = self.d1 = None
 
     def __call__(self, done: int, total: int, record: dict | None) -> None:
         import time
 
         now = time.monotonic()
         if record is None:  # before the first task: say so at once, whatever n is
-            self.start, self.first = now, done
+            self.start = now
             if sys.stdout.isatty():
                 from tqdm import tqdm
 
@@ -456,9 +456,15 @@ class _CampaignProgress:
         if self.bar is not None:
             self.bar.update(1)
             return
+        if self.t1 is None:  # the rate counts from the first result: start-up is not a rate
+            self.t1, self.d1, self.next = now, done, now + self.every
+            print(f"  {self.label}: {done}/{total} runs, first result after "
+                  f"{now - self.start:.1f} s ({record['key']}: {record['row']['status']})",
+                  flush=True)
+            return
         if now >= self.next or done == total:
             self.next = now + self.every
-            rate = (done - self.first) / max(now - self.start, 1e-9)
+            rate = (done - self.d1) / max(now - self.t1, 1e-9)
             eta = (total - done) / rate if rate > 0 else math.inf
             print(f"  {self.label}: {done}/{total} runs, {rate:.3g} runs/s, ETA "
                   f"{_duration(eta)} ({record['key']}: {record['row']['status']})", flush=True)
