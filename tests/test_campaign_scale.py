@@ -492,3 +492,18 @@ def test_dask_worker_and_client_sigkilled_then_rerun_stores_every_task_once(tmp_
                 p.wait(timeout=30)
             except subprocess.TimeoutExpired:
                 p.kill()
+
+
+def test_the_figure_says_when_it_shows_a_subset(small):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from hfvctl.figures import figure_campaign
+
+    out, _, _ = small
+    recs = CampaignStore(out).load()
+    rows = [r["row"] for r in recs]
+    fig = figure_campaign(rows, recs, n_samples=5000, shown=3)
+    assert fig._suptitle.get_text() == "Campaign: 5000 truth samples (the first 3 shown)"
+    fig = figure_campaign(rows, recs)
+    assert fig._suptitle.get_text() == "Campaign: 3 truth samples"
