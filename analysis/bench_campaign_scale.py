@@ -21,6 +21,12 @@
     nice -n 10 python analysis/bench_campaign_scale.py first-line
     nice -n 10 python analysis/bench_campaign_scale.py scale --n 50000 --t-final 0.5
     nice -n 10 python analysis/bench_campaign_scale.py store --rows 1000000
+    nice -n 10 python analysis/bench_campaign_scale.py overhead --tasks 20000
+
+``overhead``
+    records per second through ``execute`` on a LocalCluster of 2 workers
+    with tasks that return a record of a real one's size and do no work: the
+    ceiling the client and scheduler put on the run rate (batch 1 and 10).
 """
 
 from __future__ import annotations
@@ -223,6 +229,34 @@ def store_bench(args) -> dict:
                                                       "figure of the first 1000 runs"}}
 
 
+def _fake_record(spec, task):
+    # a record of a real one's size (65 columns, 1 Hz histories of a 200 s run), no run
+    row = {f"c{i}": float(i) for i in range(60)}
+    row.update(run=task, case="hysteresis", controller="aatc", status="ok", chattering=False)
+    return {"key": str(task), "row": row, "history": {k: [0.0] * 201 for k in
+                                                      ("t", "abs_e_V", "abs_e_h")}}
+
+
+def overhead(args) -> dict:
+    """Tasks per second the client + scheduler sustain with tasks that do no work (a
+    LocalCluster of 2 workers on this machine): the ceiling of a campaign's run rate."""
+    from hfvctl.campaign import execute
+
+    report = {}
+    for batch in (1, 10):
+        got = []
+        t0 = time.perf_counter()
+        execute(_fake_record, 0, range(args.tasks), got.append, workers=2, scheduler="local",
+                batch=batch)
+        wall = time.perf_counter() - t0
+        report[f"batch={batch}"] = {"records": len(got), "wall_s": wall,
+                                    "records_per_s": len(got) / wall,
+                                    "dask_tasks_per_s": len(got) / batch / wall,
+                                    "note": "wall includes the LocalCluster start (~3-5 s)"}
+        print(report[f"batch={batch}"], flush=True)
+    return report
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     sub = ap.add_subparsers(dest="what", required=True)
@@ -233,11 +267,15 @@ def main(argv=None) -> int:
     sp.add_argument("--out", default=None)
     sp = sub.add_parser("store")
     sp.add_argument("--rows", type=int, default=1_000_000)
+    sp = sub.add_parser("overhead")
+    sp.add_argument("--tasks", type=int, default=20000)
     args = ap.parse_args(argv)
     if args.what == "first-line":
         _save("bench_campaign_first_line", first_line(args))
     elif args.what == "scale":
         _save(f"bench_campaign_scale_n{args.n}", scale(args))
+    elif args.what == "overhead":
+        _save("bench_campaign_overhead", overhead(args))
     else:
         _save("bench_campaign_store", store_bench(args))
     print("bench peak rss (this process) MB",
