@@ -190,10 +190,14 @@ def store_bench(args) -> dict:
     spec = CampaignSpec(n=n, controllers=("aatc", "catc"), t_final=0.5)
     cols = spec.columns()
     rng = np.random.default_rng(0)
-    with tempfile.TemporaryDirectory() as tmp:
+    with tempfile.TemporaryDirectory() as scratch:
+        tmp = args.dir or scratch
         store = CampaignStore(tmp)
         store.open(spec)
         t0 = time.perf_counter()
+        if store.count() == spec.n_tasks:  # --dir of an earlier fill: reuse it
+            store.close()
+            return _store_steps(tmp, n, len(cols), None)
         batch = []
         statuses = ("ok",) * 8 + ("diverged", "no_trim")
         for i, case, k in spec.tasks():
@@ -207,26 +211,29 @@ def store_bench(args) -> dict:
                 batch = []
         store.write_many(batch)
         store.close()
-        fill = time.perf_counter() - t0
-        size = (Path(tmp) / "store.sqlite").stat().st_size / 1e6
-        wrap = ("import resource, subprocess, sys; subprocess.run(sys.argv[1:], check=True); "
-                "print(resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024)")
-        r = subprocess.run([sys.executable, "-c", wrap, sys.executable, "-c", _CHILD, tmp,
-                            str(n)], capture_output=True, text=True, check=True)
-        child = json.loads(r.stdout.splitlines()[0])
-        t0 = time.perf_counter()
-        r2 = subprocess.run([sys.executable, "-c", wrap] + CLI + [
-            "campaign", "--n", str(n), "--controllers", "aatc,catc", "--t-final", "0.5",
-            "--out", tmp], capture_output=True, text=True)
-        rerun = time.perf_counter() - t0
-        return {"rows": 2 * n, "columns": len(cols), "fill_s": fill, "store_mb": size,
-                "steps": child, "cli_rerun": {"wall_s": rerun, "exit": r2.returncode,
-                                              "peak_rss_mb": float(r2.stdout.splitlines()[-1])
-                                              if r2.returncode == 0 else None,
-                                              "stderr": r2.stderr[-500:],
-                                              "note": "same command again: spec check, count, "
-                                                      "runs.csv, runs.parquet, summary.json, "
-                                                      "figure of the first 1000 runs"}}
+        return _store_steps(tmp, n, len(cols), time.perf_counter() - t0)
+
+
+def _store_steps(tmp: str, n: int, ncols: int, fill: float | None) -> dict:
+    size = (Path(tmp) / "store.sqlite").stat().st_size / 1e6
+    wrap = ("import resource, subprocess, sys; subprocess.run(sys.argv[1:], check=True); "
+            "print(resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024)")
+    r = subprocess.run([sys.executable, "-c", wrap, sys.executable, "-c", _CHILD, tmp,
+                        str(n)], capture_output=True, text=True, check=True)
+    child = json.loads(r.stdout.splitlines()[0])
+    t0 = time.perf_counter()
+    r2 = subprocess.run([sys.executable, "-c", wrap] + CLI + [
+        "campaign", "--n", str(n), "--controllers", "aatc,catc", "--t-final", "0.5",
+        "--out", tmp], capture_output=True, text=True)
+    rerun = time.perf_counter() - t0
+    return {"rows": 2 * n, "columns": ncols, "fill_s": fill, "store_mb": size,
+            "steps": child, "cli_rerun": {"wall_s": rerun, "exit": r2.returncode,
+                                          "peak_rss_mb": float(r2.stdout.splitlines()[-1])
+                                          if r2.returncode == 0 else None,
+                                          "stderr": r2.stderr[-500:],
+                                          "note": "same command again: spec check, count, "
+                                                  "runs.csv, runs.parquet, summary.json, "
+                                                  "figure of the first 1000 runs"}}
 
 
 def _fake_record(spec, task):
@@ -267,6 +274,7 @@ def main(argv=None) -> int:
     sp.add_argument("--out", default=None)
     sp = sub.add_parser("store")
     sp.add_argument("--rows", type=int, default=1_000_000)
+    sp.add_argument("--dir", default=None, help="keep (or reuse) the synthetic store here")
     sp = sub.add_parser("overhead")
     sp.add_argument("--tasks", type=int, default=20000)
     args = ap.parse_args(argv)

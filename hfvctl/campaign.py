@@ -719,7 +719,7 @@ def _write_parquet(store: CampaignStore, columns: dict[str, str], path: Path) ->
 
     def write(tmp):
         with pq.ParquetWriter(tmp, schema) as w:
-            for chunk in _chunks(store.rows(), 65536):
+            for chunk in _chunks(store.rows(), 4096):  # ~10 MB of row dicts at a time
                 w.write_table(pa.Table.from_pylist(chunk, schema=schema))
     atomic_write(path, write)
 

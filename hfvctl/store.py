@@ -53,7 +53,10 @@ __all__ = ["Store", "COLUMN_TYPES"]
 
 #: Declared column types: SQLite's, plus BOOLEAN (stored 0 / 1, read back as bool).
 COLUMN_TYPES = ("TEXT", "INTEGER", "REAL", "BOOLEAN")
-_PAGE = 65536  # rows per page of a keyset scan / fetchmany: bounds the client's memory
+# rows per page of a keyset scan: bounds the client's memory (a page of 4096 rows of 65
+# columns is ~10 MB of Python objects; keys alone are cheap, so their pages are larger)
+_PAGE = 4096
+_KEY_PAGE = 65536
 
 
 def _q(name: str) -> str:
@@ -222,7 +225,7 @@ class Store:
         last = -(2 ** 63)
         while True:
             page = self.con.execute("SELECT key FROM evaluations WHERE study = ? AND key > ? "
-                                    "ORDER BY key LIMIT ?", (study, last, _PAGE)).fetchall()
+                                    "ORDER BY key LIMIT ?", (study, last, _KEY_PAGE)).fetchall()
             if not page:
                 return
             yield from (k for (k,) in page)
