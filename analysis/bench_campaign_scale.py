@@ -251,14 +251,21 @@ def overhead(args) -> dict:
 
     report = {}
     for batch in (1, 10):
-        got = []
+        got: list = []
+        rss: list[tuple[int, float]] = []  # (records so far, this process's RSS)
+
+        def on_done(rec, got=got, rss=rss):
+            got.append(None)  # keep nothing: what grows is Dask's and the client's own
+            if len(got) % 1000 == 0:
+                rss.append((len(got), _rss_mb(os.getpid())))
         t0 = time.perf_counter()
-        execute(_fake_record, 0, range(args.tasks), got.append, workers=2, scheduler="local",
+        execute(_fake_record, 0, range(args.tasks), on_done, workers=2, scheduler="local",
                 batch=batch)
         wall = time.perf_counter() - t0
         report[f"batch={batch}"] = {"records": len(got), "wall_s": wall,
                                     "records_per_s": len(got) / wall,
                                     "dask_tasks_per_s": len(got) / batch / wall,
+                                    "rss_mb_by_records": rss[::max(1, len(rss) // 10)] + rss[-1:],
                                     "note": "wall includes the LocalCluster start (~3-5 s)"}
         print(report[f"batch={batch}"], flush=True)
     return report

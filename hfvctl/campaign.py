@@ -811,21 +811,24 @@ def summarize(rows: Iterable[dict]) -> dict:
     return out
 
 
-def _store_quantiles(store, case: str, controller: str, column: str) -> dict:
-    """numpy's linear-rule 5/50/95 % quantiles of |column| over the ok rows of a group, from
-    one sorted scan (SQLite's sorter spills to disk: memory does not grow with the rows)."""
-    where = ('study = ? AND "case" = ? AND "controller" = ? AND "status" = \'ok\' '
-             f'AND "{column}" IS NOT NULL AND abs("{column}") < 1e999')
-    args = (STUDY, case, controller)
-    k = store.query(f"SELECT count(*) FROM evaluations WHERE {where}", args).fetchone()[0]
+_QUANTILE_COLUMNS = (("abs_e_V_final", "e_V_final"), ("abs_e_h_final", "e_h_final"),
+                     ("max_abs_e_h_after_20s", "max_abs_e_h_after_20s"))
+
+
+def _store_quantiles(db, case: str, controller: str, column: str) -> dict:
+    """numpy's linear-rule 5/50/95 % quantiles of ``column`` of the narrow temporary table
+    ``q`` (|values| of the ok rows) over a group, from one sorted scan (SQLite's sorter
+    spills to disk: memory does not grow with the rows)."""
+    where = f"g1 = ? AND g2 = ? AND {column} IS NOT NULL AND {column} < 1e999"
+    args = (case, controller)
+    k = db.query(f"SELECT count(*) FROM temp.q WHERE {where}", args).fetchone()[0]
     if not k:
         return {"p5": None, "p50": None, "p95": None}
     qs = {"p5": 0.05, "p50": 0.5, "p95": 0.95}
     pos = {name: (k - 1) * q for name, q in qs.items()}
     ranks = {r for p in pos.values() for r in (math.floor(p), min(math.floor(p) + 1, k - 1))}
     top, at = max(ranks), {}
-    cur = store.query(f'SELECT abs("{column}") AS v FROM evaluations WHERE {where} ORDER BY v',
-                      args)
+    cur = db.query(f"SELECT {column} FROM temp.q WHERE {where} ORDER BY {column}", args)
     for i, (v,) in enumerate(cur):
         if i in ranks:
             at[i] = v
@@ -850,20 +853,28 @@ def summarize_store(store: CampaignStore) -> dict:
         'sum("status" = \'ok\' AND abs("e_V_final") <= ? AND NOT coalesce("chattering", 0)), '
         'sum(coalesce("chattering", 0) != 0) FROM evaluations WHERE study = ? '
         'GROUP BY "case", "controller"', (ACCURATE_E_V, STUDY)).fetchall()
-    out = {}
-    for case, ctrl, n, ok, div, no_trim, accurate, chat in sorted(
-            groups, key=lambda g: f"{g[0]}/{g[1]}"):
-        out[f"{case}/{ctrl}"] = {
-            "runs": n,
-            "pct_ok": 100.0 * ok / n,
-            "pct_diverged": 100.0 * div / n,
-            "pct_no_trim": 100.0 * no_trim / n,
-            "pct_accurate_velocity": 100.0 * accurate / n,
-            "pct_chattering": 100.0 * chat / n,
-            **{name: _store_quantiles(db, case, ctrl, col) for name, col in (
-                ("abs_e_V_final", "e_V_final"), ("abs_e_h_final", "e_h_final"),
-                ("max_abs_e_h_after_20s", "max_abs_e_h_after_20s"))},
-        }
+    # one scan of the wide table into a narrow one (on disk: SQLite's temp store), so the
+    # six sorts below read 5 columns, not 70
+    db.query("DROP TABLE IF EXISTS temp.q")
+    db.query('CREATE TEMP TABLE q AS SELECT "case" AS g1, "controller" AS g2, '
+             + ", ".join(f'abs("{col}") AS v{i}' for i, (_, col) in enumerate(_QUANTILE_COLUMNS))
+             + ' FROM evaluations WHERE study = ? AND "status" = \'ok\'', (STUDY,))
+    try:
+        out = {}
+        for case, ctrl, n, ok, div, no_trim, accurate, chat in sorted(
+                groups, key=lambda g: f"{g[0]}/{g[1]}"):
+            out[f"{case}/{ctrl}"] = {
+                "runs": n,
+                "pct_ok": 100.0 * ok / n,
+                "pct_diverged": 100.0 * div / n,
+                "pct_no_trim": 100.0 * no_trim / n,
+                "pct_accurate_velocity": 100.0 * accurate / n,
+                "pct_chattering": 100.0 * chat / n,
+                **{name: _store_quantiles(db, case, ctrl, f"v{i}")
+                   for i, (name, _) in enumerate(_QUANTILE_COLUMNS)},
+            }
+    finally:
+        db.query("DROP TABLE IF EXISTS temp.q")
     return out
 
 
