@@ -570,7 +570,9 @@ def _execute_dask(fn, spec, tasks, on_done, workers, scheduler, in_flight, batch
                      fn.__module__, fn.__qualname__)
     index = spec.task_index if hasattr(spec, "task_index") else repr
     chunks = _chunks(tasks, batch)
-    ac = as_completed(with_results=False)
+    # with_results: the results are gathered in the background as tasks finish, not by
+    # one blocking round trip per future in this loop
+    ac = as_completed(with_results=True)
     state = {"limit": in_flight or IN_FLIGHT_PER_WORKER * max(1, workers), "checked": 0.0}
 
     def limit() -> int:
@@ -589,8 +591,7 @@ def _execute_dask(fn, spec, tasks, on_done, workers, scheduler, in_flight, batch
 
     try:
         top_up()
-        for fut in ac:
-            records = fut.result()
+        for fut, records in ac:
             fut.release()
             for record in records:
                 on_done(record)

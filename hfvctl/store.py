@@ -34,11 +34,11 @@ Examples
 >>> with tempfile.TemporaryDirectory() as d:
 ...     s = Store(pathlib.Path(d) / "store.sqlite")
 ...     s.open_study("demo", "search", "spec text", {"x": "REAL", "ok": "BOOLEAN"})
-...     s.write("demo", [(0, {"x": 1.5, "ok": True}), (0, {"x": 9.0, "ok": False})])
+...     added = s.write("demo", [(0, {"x": 1.5, "ok": True}), (0, {"x": 9.0, "ok": False})])
 ...     rows = list(s.rows("demo"))
 ...     s.close()
->>> rows
-[{'key': 0, 'x': 1.5, 'ok': True}]
+>>> added, rows          # key 0 written twice: stored once, the first
+(1, [{'key': 0, 'x': 1.5, 'ok': True}])
 """
 
 from __future__ import annotations
