@@ -1,10 +1,10 @@
 """The HFV equations of motion, Eq. (1)-(2), as pure functions.
 
 These functions are the single place where the physics is written. The
-python-control block (:func:`hfvctl.plant.hfv_plant`) and the fused fast
-simulation path both call them. They use only arithmetic and numpy ufuncs,
-so they work on floats, on numpy arrays (vectorised over a time grid) and
-under numba.
+python-control block (:func:`hfvctl.plant.hfv_plant`) calls them, and the
+compiled loop is traced through that block (:mod:`hfvctl.tracing`). They use
+only arithmetic and numpy ufuncs, so they work on floats, on numpy arrays
+(vectorised over a time grid) and on CasADi symbols.
 
 ``p`` is an :class:`~hfvctl.params.HFVParams` or its float-only mirror
 :class:`PlantConstants` (same field names).
@@ -90,8 +90,8 @@ def plant_constants(params: HFVParams) -> PlantConstants:
 
 
 def _exp(x):
-    # Scalars use the C library's exp, as numba-compiled code does, so both
-    # engines agree to the last bit; numpy's vectorised exp may differ by 1 ulp.
+    # Scalars use the C library's exp (as compiled code does); numpy's vectorised
+    # exp may differ by 1 ulp. Symbols go to np.exp, which CasADi overloads.
     return math.exp(x) if isinstance(x, float) else np.exp(x)
 
 

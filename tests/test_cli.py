@@ -201,9 +201,9 @@ def test_stability_reports_integral_loop_and_margins_of_the_library(capsys):
 
 @pytest.fixture(scope="module")
 def warm_engine():
-    """Compile (or load) the fused numba right-hand side in this process first, so
-    the timed CLI runs below do not spend their first wall-clock second compiling
-    (which makes run() print a progress line; see the next-but-one test)."""
+    """Trace the loop in this process first, so the timed CLI runs below do not spend
+    their first wall-clock second on it (which makes run() print a progress line; see
+    the next-but-one test)."""
     from hfvctl.scenarios import Scenario, run
 
     run(Scenario(case="ideal", preset="paper", t_final=0.05))
