@@ -387,10 +387,20 @@ class _Block:
                                    "StateSpace")
         self.f = ca.Function("block_f", [t, x, u, p], [dx])
         self.g = ca.Function("block_g", [t, x, u, p], [y])
-        # which outputs read which inputs (direct feedthrough), signal by signal
-        sp = ca.jacobian(y, u).sparsity() if nu and ny else None
-        self.reads = [set(sp.get_col()[k] for k in range(sp.nnz()) if sp.row()[k] == i)
-                      if sp is not None else set() for i in range(ny)]
+        self.reads = _feedthrough(y, u)
+
+
+def _feedthrough(y, u) -> list[set]:
+    """For each output, the inputs it reads directly (the sparsity of ∂y/∂u)."""
+    ca = casadi_module()
+    if not (y.numel() and u.numel()):
+        return [set() for _ in range(y.numel())]
+    sp = ca.jacobian(y, u).sparsity()
+    rows, cols = sp.row(), sp.get_col()
+    reads: list[set] = [set() for _ in range(y.numel())]
+    for k in range(sp.nnz()):
+        reads[rows[k]].add(cols[k])
+    return reads
 
 
 def _reason(exc: Exception) -> str:
@@ -415,7 +425,7 @@ class _Composite:
         self.output_map = np.asarray(sys.output_map, dtype=float)
 
     def evaluate(self, t, x, u, p):
-        """(dx, y, u_internal) as lists of SX scalars, given lists x, u and param list p."""
+        """(dx, y) as lists of SX scalars, given lists x, u and the parameter list p."""
         ca = casadi_module()
         n_in_total, n_out_total = self.connect.shape
         # slices per part
@@ -446,7 +456,7 @@ class _Composite:
                                        f"{part.sys.output_labels[local]!r} depends on itself "
                                        "through the interconnection")
             state["visiting"].add(j)
-            needed = part.reads_of(local)
+            needed = part.reads[local]
             u_part = [signal(us[k].start + i) if i in needed else 0.0
                       for i in range(part.sys.ninputs)]
             y_int[j] = part.output(local, t, x[xs[k]], u_part, p[ps[k]])
@@ -480,46 +490,14 @@ class _Composite:
         return dx, y
 
 
-class _Leaf:
-    def __init__(self, block: _Block):
-        self.block, self.sys, self.nparams = block, block.sys, block.nparams
+class _Part:
+    """A traced piece of the loop: SX functions ``f``, ``g`` of (t, x, u, p), its feedthrough."""
 
-    def reads_of(self, local: int) -> set:
-        return self.block.reads[local]
-
-    def output(self, local, t, x, u, p):
-        y = self.block.g(t, _vec(x), _vec(u), _vec(p))
-        return y[local]
-
-    def derivative(self, t, x, u, p):
-        if not self.sys.nstates:
-            return []
-        d = self.block.f(t, _vec(x), _vec(u), _vec(p))
-        return [d[i] for i in range(self.sys.nstates)]
-
-
-class _Nested:
-    """A nested interconnection, as a part of its parent."""
-
-    def __init__(self, comp: _Composite, nparams: int):
-        self.comp, self.sys, self.nparams = comp, comp.sys, nparams
-        ca = casadi_module()
-        s = comp.sys
-        t = ca.SX.sym("t")
-        x = ca.SX.sym("x", s.nstates)
-        u = ca.SX.sym("u", s.ninputs)
-        p = ca.SX.sym("p", nparams)
-        dx, y = comp.evaluate(t, [x[i] for i in range(s.nstates)],
-                              [u[i] for i in range(s.ninputs)], [p[i] for i in range(nparams)])
-        yv = ca.vertcat(*y) if y else ca.SX(0, 1)
-        sp = ca.jacobian(yv, u).sparsity() if s.ninputs and s.noutputs else None
-        self.reads = [set(sp.get_col()[k] for k in range(sp.nnz()) if sp.row()[k] == i)
-                      if sp is not None else set() for i in range(s.noutputs)]
-        self.f = ca.Function("f", [t, x, u, p], [ca.vertcat(*dx) if dx else ca.SX(0, 1)])
-        self.g = ca.Function("g", [t, x, u, p], [yv])
-
-    def reads_of(self, local: int) -> set:
-        return self.reads[local]
+    sys: object
+    nparams: int
+    f: object
+    g: object
+    reads: list
 
     def output(self, local, t, x, u, p):
         return self.g(t, _vec(x), _vec(u), _vec(p))[local]
@@ -529,6 +507,31 @@ class _Nested:
             return []
         d = self.f(t, _vec(x), _vec(u), _vec(p))
         return [d[i] for i in range(self.sys.nstates)]
+
+
+class _Leaf(_Part):
+    def __init__(self, block: _Block):
+        self.sys, self.nparams = block.sys, block.nparams
+        self.f, self.g, self.reads = block.f, block.g, block.reads
+
+
+class _Nested(_Part):
+    """A nested interconnection, as a part of its parent."""
+
+    def __init__(self, comp: _Composite, nparams: int):
+        ca = casadi_module()
+        self.sys, self.nparams = comp.sys, nparams
+        s = comp.sys
+        t = ca.SX.sym("t")
+        x = ca.SX.sym("x", s.nstates)
+        u = ca.SX.sym("u", s.ninputs)
+        p = ca.SX.sym("p", nparams)
+        dx, y = comp.evaluate(t, [x[i] for i in range(s.nstates)],
+                              [u[i] for i in range(s.ninputs)], [p[i] for i in range(nparams)])
+        yv = ca.vertcat(*y) if y else ca.SX(0, 1)
+        self.reads = _feedthrough(yv, u)
+        self.f = ca.Function("f", [t, x, u, p], [ca.vertcat(*dx) if dx else ca.SX(0, 1)])
+        self.g = ca.Function("g", [t, x, u, p], [yv])
 
 
 def _vec(items):
@@ -580,8 +583,7 @@ def trace(sys: ct.InputOutputSystem, cache: bool = True) -> TracedSystem:
     x = ca.SX.sym("x", sys.nstates)
     u = ca.SX.sym("u", sys.ninputs)
     p = ca.SX.sym("p", part.nparams)
-    dx = part.f(t, x, u, p) if isinstance(part, _Nested) else part.block.f(t, x, u, p)
-    y = part.g(t, x, u, p) if isinstance(part, _Nested) else part.block.g(t, x, u, p)
+    dx, y = part.f(t, x, u, p), part.g(t, x, u, p)
     # one flat graph: blocks evaluated once per output they feed are merged again
     dx, y = ca.cse(dx), ca.cse(y)
     fn = ca.Function("closed_loop", [t, x, u, p], [dx, y], ["t", "x", "u", "p"], ["dx", "y"])
