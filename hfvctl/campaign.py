@@ -290,6 +290,10 @@ def _task_key(task: tuple[int, str, str]) -> str:
     return f"run{task[0]:06d}.{task[1]}.{task[2]}"
 
 
+#: A campaign of at least this many truth samples JIT-compiles its loops in every worker.
+JIT_MIN_SAMPLES = 64
+
+
 def run_record(spec: CampaignSpec, task: tuple[int, str, str]) -> dict:
     """Run one task and return its record: ``row`` (one line of ``runs.csv``) and ``history``.
 
@@ -300,7 +304,9 @@ def run_record(spec: CampaignSpec, task: tuple[int, str, str]) -> dict:
     """
     from hfvctl.integrate import prefer_jit
 
-    prefer_jit()  # a campaign process runs many loops of one structure: machine code pays
+    # machine code pays after tens of runs of one loop structure in a process (gcc takes
+    # 3-6 s per structure, then ≈ 1.5-1.8x per run): large campaigns compile, small do not
+    prefer_jit(spec.n >= JIT_MIN_SAMPLES)
     run_index, case, controller = task
     sample = spec.sample(run_index, case)
     scenario = spec.scenario(run_index, case, controller, sample)
