@@ -429,6 +429,14 @@ def _integrate_scipy(problem, x0, t_eval, settings, method, atol, progress) -> I
 # --------------------------------------------------------------------------- compiled loops
 
 
+def interpolate_inputs(T: np.ndarray, U: np.ndarray, t: float) -> np.ndarray:
+    """Inputs ``U`` (columns on the grid ``T``) at ``t``, linear exactly as
+    :func:`control.input_output_response` interpolates."""
+    k = min(max(int(np.searchsorted(T, t)), 1), T.size - 1)
+    w = (t - T[k - 1]) / (T[k] - T[k - 1])
+    return U[:, k - 1] * (1.0 - w) + U[:, k] * w
+
+
 @dataclass(frozen=True)
 class CompiledProblem:
     """A traced system (:func:`hfvctl.tracing.trace`) with this run's values.
@@ -471,10 +479,7 @@ class CompiledProblem:
         return _JIT_PREFERRED[0] if self.jit is None else bool(self.jit)
 
     def inputs_at(self, t: float) -> np.ndarray:
-        T, U = self.T, self.U
-        k = min(max(int(np.searchsorted(T, t)), 1), T.size - 1)
-        w = (t - T[k - 1]) / (T[k] - T[k - 1])
-        return U[:, k - 1] * (1.0 - w) + U[:, k] * w
+        return interpolate_inputs(self.T, self.U, t)
 
     def ode_problem(self) -> OdeProblem:
         """The same function called from Python (scipy methods, scikit-sundae root location)."""

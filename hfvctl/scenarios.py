@@ -54,6 +54,7 @@ from hfvctl.integrate import (
     _positive,
     fd_jacobian,
     integrate,
+    interpolate_inputs,
 )
 from hfvctl.params import HFVParams
 from hfvctl.trim import NoTrimError
@@ -334,10 +335,8 @@ def _interconnect_problem(spec: ClosedLoopSpec, T_in: np.ndarray, U: np.ndarray,
     sys = spec.build()
     labels = tuple(sys.state_labels)
 
-    def inputs_at(t):  # linear in t, exactly as input_output_response interpolates
-        k = min(max(int(np.searchsorted(T_in, t)), 1), T_in.size - 1)
-        w = (t - T_in[k - 1]) / (T_in[k] - T_in[k - 1])
-        return U[:, k - 1] * (1.0 - w) + U[:, k] * w
+    def inputs_at(t):
+        return interpolate_inputs(T_in, U, t)
 
     dynamics = sys.dynamics
 
