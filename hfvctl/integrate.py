@@ -514,7 +514,8 @@ _PYFUNCS: dict = {}
 def _python_functions(traced):
     """ẋ and its exact Jacobian as CasADi functions with numpy in and out."""
     key = id(traced.function)
-    if key not in _PYFUNCS:
+    # the value holds the function itself, so its id cannot be reused while cached
+    if key not in _PYFUNCS or _PYFUNCS[key][0] is not traced.function:
         from hfvctl.tracing import casadi_module
 
         ca = casadi_module()
@@ -526,8 +527,10 @@ def _python_functions(traced):
         dx = F(t, x, u, p)[0]
         f = ca.Function("f", [t, x, u, p], [dx])
         J = ca.Function("J", [t, x, u, p], [ca.densify(ca.jacobian(dx, x))])
-        _PYFUNCS[key] = (_numpy_call(f), _numpy_call(J))
-    return _PYFUNCS[key]
+        if len(_PYFUNCS) > 64:  # systems traced for themselves (no structure key) pile up
+            _PYFUNCS.clear()
+        _PYFUNCS[key] = (F, _numpy_call(f), _numpy_call(J))
+    return _PYFUNCS[key][1:]
 
 
 def _numpy_call(fn):

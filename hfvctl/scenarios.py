@@ -408,7 +408,8 @@ _MAPPED: dict = {}
 def _mapped_outputs(traced, n: int, jit: bool):
     """The outputs over ``n`` samples at once (compiled to machine code with ``jit``)."""
     key = (id(traced.function), n, jit)
-    if key not in _MAPPED:
+    # the value holds the function itself, so its id cannot be reused while cached
+    if key not in _MAPPED or _MAPPED[key][0] is not traced.function:
         from hfvctl.integrate import _jit_build
         from hfvctl.tracing import casadi_module
 
@@ -421,8 +422,8 @@ def _mapped_outputs(traced, n: int, jit: bool):
             y = ca.Function("y", args, [F(*args)[1]])
         if len(_MAPPED) > 64:
             _MAPPED.clear()
-        _MAPPED[key] = y.map(n)
-    return _MAPPED[key]
+        _MAPPED[key] = (F, y.map(n))
+    return _MAPPED[key][1]
 
 
 def run(scenario: Scenario, backend: str = "compiled",
