@@ -137,14 +137,16 @@ def _stored(out) -> int:
             con.close()
     except sqlite3.OperationalError:  # created but no table yet
         return 0
-_INTERRUPT_ARGS = ["campaign", "--n", "8", "--seed", "5", "--t-final", "30", "--workers", "1",
+# 200 s runs: on the compiled engine 16 runs of 30 s finish (≈ 1 s) before the store's first
+# 1 s batch is committed, so nothing would be left to interrupt
+_INTERRUPT_ARGS = ["campaign", "--n", "8", "--seed", "5", "--t-final", "200", "--workers", "1",
                    "--dispersion", "5%", "--no-figures"]
 
 
 @pytest.fixture(scope="module")
 def interrupt_reference(tmp_path_factory):
     out = tmp_path_factory.mktemp("ref")
-    spec = CampaignSpec(n=8, seed=5, t_final=30.0, dispersion="5%")
+    spec = CampaignSpec(n=8, seed=5, t_final=200.0, dispersion="5%")
     run_campaign(spec, out)
     return read_rows(out / "runs.csv")
 
