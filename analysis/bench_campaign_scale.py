@@ -90,7 +90,7 @@ def first_line(args) -> dict:
 
 
 def scale(args) -> dict:
-    from hfvctl.campaign import CampaignSpec, CampaignStore
+    from hfvctl.campaign import CampaignSpec, CampaignStore, auto_batch
 
     out = Path(args.out or tempfile.mkdtemp(prefix="hfvctl-scale-"))
     argv = CLI + ["campaign", "--n", str(args.n), "--controllers", "aatc", "--t-final",
@@ -152,6 +152,7 @@ def scale(args) -> dict:
         "store_mb": size_mb, "store_bytes_per_row": size_mb * 1e6 / max(count, 1),
         "progress_lines": [line for _, line in lines[:3]] + [line for _, line in lines[-2:]],
         "cpu_count": os.cpu_count(),
+        "batch": auto_batch(args.n),
     }
     return report
 

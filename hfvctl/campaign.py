@@ -69,7 +69,7 @@ from hfvctl.uncertainty import (
 
 __all__ = ["CampaignSpec", "CampaignStore", "run_record", "execute", "run_campaign",
            "summarize", "summarize_store", "summary_table", "read_rows", "finish", "ROW_COLUMNS",
-           "ACCURATE_E_V", "EXECUTORS", "HISTORY_RUNS"]
+           "ACCURATE_E_V", "EXECUTORS", "HISTORY_RUNS", "auto_batch"]
 
 #: |e_V(t_final)| at or below this [ft/s], with no chattering, counts as accurate tracking.
 ACCURATE_E_V = 1e-3
@@ -524,6 +524,24 @@ def _run_batch(fn: Callable, spec, tasks: list) -> list:
 
 #: Tasks in flight per worker: enough to hide a round trip, few enough that nothing grows.
 IN_FLIGHT_PER_WORKER = 4
+#: The automatic batch keeps a campaign at or below this many submissions: the Dask client
+#: keeps ≈ 1 KB per submission it has made (measured, analysis/bench_campaign_scale.py), so
+#: its memory stays bounded whatever n.
+MAX_SUBMISSIONS = 10_000
+
+
+def auto_batch(n_tasks: int) -> int:
+    """Tasks per submission for a campaign of ``n_tasks``: 1 up to
+    :data:`MAX_SUBMISSIONS` tasks, then enough that there are at most that many
+    submissions.
+
+    Examples
+    --------
+    >>> from hfvctl.campaign import auto_batch
+    >>> auto_batch(400), auto_batch(50_000), auto_batch(10**6)
+    (1, 5, 100)
+    """
+    return max(1, -(-int(n_tasks) // MAX_SUBMISSIONS))
 
 
 def execute(fn: Callable, spec: CampaignSpec, tasks: Iterable, on_done: Callable[[dict], None],
@@ -627,15 +645,16 @@ COMMIT_EVERY = (256, 1.0)
 def run_campaign(spec: CampaignSpec, out: str | os.PathLike[str], workers: int = 1,
                  scheduler: str | None = None,
                  progress: Callable[[int, int, dict | None], None] | None = None,
-                 in_flight: int | None = None, batch: int = 1) -> dict:
+                 in_flight: int | None = None, batch: int | None = None) -> dict:
     """Run (or resume) ``spec`` into ``out`` and write the tables and summary.
 
     Returns the summary (:func:`summarize_store`). Tasks already in ``out``'s
     store are not run again. ``progress(done, total, record)`` is called once
     with ``record=None`` before the first task is submitted (workers
     starting), then per new record. ``in_flight`` and ``batch``: see
-    :func:`execute`. Records are committed in transactions of
-    ``COMMIT_EVERY`` records or seconds, and at the end (or on Ctrl-C).
+    :func:`execute`; ``batch=None``: :func:`auto_batch` of the tasks. Records are
+    committed in transactions of ``COMMIT_EVERY`` records or seconds, and at the end (or
+    on Ctrl-C).
     """
     import time
 
@@ -643,6 +662,10 @@ def run_campaign(spec: CampaignSpec, out: str | os.PathLike[str], workers: int =
         raise ValueError(f"workers must be >= 1, got {workers!r}")
     if scheduler is not None:
         _require_dask()
+    if batch is None:
+        batch = auto_batch(spec.n_tasks)
+    if isinstance(batch, bool) or not isinstance(batch, (int, np.integer)) or batch < 1:
+        raise ValueError(f"batch must be an integer >= 1, got {batch!r}")
     store = CampaignStore(out)
     store.open(spec)
     try:

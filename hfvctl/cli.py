@@ -510,6 +510,8 @@ def cmd_campaign(args) -> int:
     if args.scheduler not in (None, "local") and args.workers is not None:
         raise ValueError("--workers sizes a local process pool or LocalCluster; with --scheduler "
                          f"{args.scheduler} the cluster's own workers run the tasks")
+    if args.batch is not None and args.batch < 1:
+        raise ValueError(f"--batch must be >= 1, got {args.batch}")
     workers = args.workers or max(1, min(2, os.cpu_count() or 1))
     if args.scheduler is not None:
         from hfvctl.campaign import _require_dask
@@ -535,7 +537,7 @@ def cmd_campaign(args) -> int:
         progress = _CampaignProgress(name or "campaign", what)
         try:
             summaries[name] = run_campaign(spec, out / name, workers, args.scheduler,
-                                           progress)
+                                           progress, batch=args.batch)
         except KeyboardInterrupt:
             progress.close()
             print(f"interrupted: records so far are kept in {out / name}; run the same "
@@ -676,6 +678,9 @@ def _parser() -> argparse.ArgumentParser:
                          "min(2, CPUs); 1: serial)")
     sp.add_argument("--scheduler", metavar="ADDRESS|FILE|local",
                     help="run on Dask: 'local' starts a LocalCluster on 127.0.0.1")
+    sp.add_argument("--batch", type=int, default=None,
+                    help="tasks per submission to a worker (default: 1, or enough for at "
+                         "most 10 000 submissions)")
 
     jobs = max(1, min(2, os.cpu_count() or 1))
     for name, func, helptext in (("compare", cmd_compare, "3 cases × AATC/CATC"),

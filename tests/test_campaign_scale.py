@@ -238,6 +238,47 @@ def test_the_pool_keeps_a_bounded_number_in_flight():
     assert max(gap) <= 3        # never more than 3 submitted and not yet returned
 
 
+def test_a_batch_submits_that_many_tasks_at_a_time():
+    # one submission in flight: while its records are handed over one by one, the tasks taken
+    # from the generator and not yet handed over are the rest of that submission's batch
+    for batch in (1, 3):
+        seen, got, gap = [], [], []
+
+        def on_done(r, got=got, gap=gap, seen=seen):
+            got.append(r)
+            gap.append(len(seen) - len(got))
+        execute(operator.add, 1000, _counting(30, seen), on_done, workers=2, in_flight=1,
+                batch=batch)
+        assert sorted(got) == [1000 + i for i in range(30)]
+        assert max(gap) == batch - 1
+
+
+def test_automatic_batch_bounds_the_number_of_submissions():
+    from hfvctl.campaign import MAX_SUBMISSIONS, auto_batch
+
+    for n in (1, 999, MAX_SUBMISSIONS, MAX_SUBMISSIONS + 1, 123_457, 10**8):
+        b = auto_batch(n)
+        assert math.ceil(n / b) <= MAX_SUBMISSIONS          # bounded submissions
+        assert b == 1 or math.ceil(n / (b - 1)) > MAX_SUBMISSIONS  # and no larger than needed
+
+
+def test_batch_flag_reaches_the_executor(tmp_path, monkeypatch):
+    import hfvctl.campaign as campaign
+    from hfvctl.cli import main
+
+    seen = {}
+
+    def fake_run(spec, out, workers, scheduler, progress, batch=None):
+        seen["batch"] = batch
+        return {}
+    monkeypatch.setattr(campaign, "run_campaign", fake_run)
+    monkeypatch.setattr(campaign, "summary_table", lambda s: "")
+    args = ["campaign", "--n", "2", "--no-figures", "--out", str(tmp_path / "o")]
+    assert main(args + ["--batch", "7"]) == 0 and seen["batch"] == 7
+    assert main(args) == 0 and seen["batch"] is None       # None: automatic
+    assert main(args + ["--batch", "0"]) == 2
+
+
 @pytest.mark.slow
 def test_dask_keeps_a_bounded_number_in_flight():
     seen, got, gap = [], [], []
@@ -352,6 +393,7 @@ _FLAGS_ELSEWHERE = {
     "sweep": "test_sweep_runs_each_level_it_names",
     "disturbance": "test_disturbance_file_reaches_every_run",
     "backend": "refused unless fast (test below)", "params": "refused (test_campaign.py)",
+    "batch": "test_batch_flag_reaches_the_executor",
 }
 
 
