@@ -57,7 +57,7 @@ from hfvctl.closedloop import BUILTIN_CONTROLLERS
 from hfvctl.controllers import PRESETS
 from hfvctl.disturbances import Disturbances
 from hfvctl.integrate import SolverSettings
-from hfvctl.metrics import compute_metrics, max_abs_after, window_rms
+from hfvctl.metrics import compute_metrics, envelope_margin, max_abs_after, window_rms
 from hfvctl.params import HFVParams
 from hfvctl.scenarios import Scenario, run
 from hfvctl.uncertainty import (
@@ -69,7 +69,8 @@ from hfvctl.uncertainty import (
 
 __all__ = ["CampaignSpec", "CampaignStore", "run_record", "execute", "run_campaign",
            "summarize", "summarize_store", "summary_table", "read_rows", "finish", "ROW_COLUMNS",
-           "ACCURATE_E_V", "EXECUTORS", "HISTORY_RUNS", "auto_batch"]
+           "sample_record", "result_row",
+           "ACCURATE_E_V", "EXECUTORS", "HISTORY_RUNS", "auto_batch", "Executor"]
 
 #: |e_V(t_final)| at or below this [ft/s], with no chattering, counts as accurate tracking.
 ACCURATE_E_V = 1e-3
@@ -216,8 +217,8 @@ class CampaignSpec:
         for signal in CHATTER_SIGNALS:
             for k in ("jumps", "max_jump", "total_variation_per_s", "sign_changes_per_s"):
                 cols[f"{signal}.{k}"] = "REAL"
-        cols.update(chattering="BOOLEAN", chattering_reason="TEXT", rhs_evaluations="INTEGER",
-                    wall_time_s="REAL")
+        cols.update(chattering="BOOLEAN", chattering_reason="TEXT", chattering_margin="REAL",
+                    envelope_margin="REAL", rhs_evaluations="INTEGER", wall_time_s="REAL")
         params: set[str] = set()
         for case in self.cases:  # the sampled fields differ by case (actuator fields)
             params.update(self.sample(0, case).columns())
@@ -300,21 +301,37 @@ def run_record(spec: CampaignSpec, task: tuple[int, str, str]) -> dict:
     ``row`` has :data:`ROW_COLUMNS`, the RMS windows of e_V and e_h, the SPEC 10
     figures (jumps, largest jump, total variation and rate sign changes per
     second over [20 s, end] of δe_cmd, Φ_cmd, δe, Φ), ``chattering`` and its
-    reason, solver figures, ``wall_time_s`` and the ``param.*`` values used.
+    reason, the envelope and chattering robustness (``envelope_margin``,
+    ``chattering_margin``: :func:`hfvctl.metrics.envelope_margin`,
+    :func:`hfvctl.metrics.chattering_margin`), solver figures, ``wall_time_s``
+    and the ``param.*`` values used.
     """
+    return sample_record(spec, task, spec.sample(task[0], task[1]))
+
+
+def sample_record(spec: CampaignSpec, task: tuple[int, str, str], sample) -> dict:
+    """:func:`run_record` of ``task`` on a given truth ``sample`` (a worst-case search's
+    candidate) instead of the one the campaign draws; the noise seed is still the task's."""
     from hfvctl.integrate import prefer_jit
 
     # machine code pays after tens of runs of one loop structure in a process (gcc takes
     # 3-6 s per structure, then ≈ 1.5-1.8x per run): large campaigns compile, small do not
     prefer_jit(spec.n >= JIT_MIN_SAMPLES)
     run_index, case, controller = task
-    sample = spec.sample(run_index, case)
     scenario = spec.scenario(run_index, case, controller, sample)
     result = run(scenario)
     if result.status == "interrupted":  # Ctrl-C inside the solver: not a record, stop here
         raise KeyboardInterrupt
-    row: dict = {"run": run_index, "case": case, "controller": controller,
-                 "status": result.status, "diverged_at": result.diverged_at,
+    row, history = result_row(result)
+    row = {"run": run_index, "case": case, "controller": controller, **row}
+    row.update(sample.columns())
+    return {"key": _task_key(task), "row": row, "history": history, "message": result.message}
+
+
+def result_row(result) -> tuple[dict, dict]:
+    """The metric columns of a campaign row for one run (no run/case/controller/param.*
+    columns), and its downsampled |e_V|, |e_h| history (empty if it has no samples)."""
+    row: dict = {"status": result.status, "diverged_at": result.diverged_at,
                  "e_V_final": math.nan, "e_h_final": math.nan,
                  "max_abs_e_V_after_20s": math.nan, "max_abs_e_h_after_20s": math.nan}
     history: dict = {}
@@ -335,16 +352,19 @@ def run_record(spec: CampaignSpec, task: tuple[int, str, str]) -> dict:
                 row[f"{signal}.{k}"] = fig[k]
         row["chattering"] = bool(m["chattering"]["detected"])
         row["chattering_reason"] = m["chattering"]["reason"]
-        step = max(1, int(round(scenario.sample_rate / _HISTORY_RATE)))
+        row["chattering_margin"] = m["chattering"]["margin"]
+        row["envelope_margin"] = m["envelope_margin"]
+        step = max(1, int(round(result.scenario.sample_rate / _HISTORY_RATE)))
         history = {"t": t[::step].tolist(), "abs_e_V": np.abs(result["e_V"][::step]).tolist(),
                    "abs_e_h": np.abs(result["e_h"][::step]).tolist()}
     else:
         row["chattering"] = False
         row["chattering_reason"] = "not run" if result.status == "no_trim" else "no samples"
+        row["chattering_margin"] = math.nan
+        row["envelope_margin"] = envelope_margin(result)
     row["rhs_evaluations"] = result.solver_stats.get("rhs_evaluations", 0)
     row["wall_time_s"] = result.wall_time
-    row.update(sample.columns())
-    return {"key": _task_key(task), "row": row, "history": history, "message": result.message}
+    return row, history
 
 
 def _none_to_nan(v):
@@ -559,38 +579,82 @@ def execute(fn: Callable, spec: CampaignSpec, tasks: Iterable, on_done: Callable
     scheduler as workers join or leave) are pending at any time, each of
     ``batch`` tasks, topped up as results arrive. Dask retries the tasks of a
     lost worker (twice); the store keeps each task once whoever repeats it.
-    Ctrl-C cancels what has not finished and re-raises.
+    Ctrl-C cancels what has not finished and re-raises. :class:`Executor`
+    keeps the workers for several calls.
     """
-    if batch < 1:
-        raise ValueError(f"batch must be >= 1, got {batch!r}")
-    if scheduler is not None:
-        _require_dask()
-        _execute_dask(fn, spec, tasks, on_done, workers, scheduler, in_flight, batch)
-        return
-    if workers <= 1:
-        for task in tasks:
-            on_done(fn(spec, task))
-        return
-    from hfvctl._pool import imap_unordered
-
-    limit = in_flight or IN_FLIGHT_PER_WORKER * workers
-    results = imap_unordered(_call, ((fn, spec, chunk) for chunk in _chunks(tasks, batch)),
-                             workers, in_flight=limit)
-    try:
-        for records in results:
-            for record in records:
-                on_done(record)
-    finally:
-        results.close()  # stops the workers if on_done or Ctrl-C ended the loop early
+    with Executor(workers, scheduler, in_flight, batch) as ex:
+        ex.run(fn, spec, tasks, on_done)
 
 
-def _execute_dask(fn, spec, tasks, on_done, workers, scheduler, in_flight, batch) -> None:
+class Executor:
+    """Serial, process-pool or Dask execution (:func:`execute`) whose workers, pool or
+    client are kept across :meth:`run` calls: a search submits one batch per optimiser
+    step and pays the start-up (and each worker's compiled loops) once.
+
+    A context manager; the pool, the client and a ``LocalCluster`` it started are
+    closed on exit.
+    """
+
+    def __init__(self, workers: int = 1, scheduler: str | None = None,
+                 in_flight: int | None = None, batch: int = 1) -> None:
+        if isinstance(batch, bool) or not isinstance(batch, (int, np.integer)) or batch < 1:
+            raise ValueError(f"batch must be >= 1, got {batch!r}")
+        if int(workers) < 1:
+            raise ValueError(f"workers must be >= 1, got {workers!r}")
+        self.workers, self.scheduler = int(workers), scheduler
+        self.in_flight, self.batch = in_flight, int(batch)
+        self._pool = self._client = self._cluster = None
+        if scheduler is not None:
+            _require_dask()
+            self._client, self._cluster = _dask_client(scheduler, self.workers)
+        elif self.workers > 1:
+            from hfvctl._pool import Workers
+
+            self._pool = Workers(self.workers)
+
+    def __enter__(self) -> Executor:
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        self.close(terminate=exc_type is not None)
+
+    def close(self, terminate: bool = False) -> None:
+        """Stop the pool (at once if ``terminate``), close the client and its cluster."""
+        if self._pool is not None:
+            self._pool.terminate() if terminate else self._pool.close()
+            self._pool = None
+        if self._client is not None:
+            self._client.close()
+            if self._cluster is not None:
+                self._cluster.close()
+            self._client = self._cluster = None
+
+    def run(self, fn: Callable, spec, tasks: Iterable, on_done: Callable[[dict], None]) -> None:
+        """``fn(spec, task)`` for every task, ``on_done(record)`` as each completes."""
+        if self._client is not None:
+            _execute_dask(self._client, fn, spec, tasks, on_done, self.workers, self.in_flight,
+                          self.batch)
+        elif self._pool is None:
+            for task in tasks:
+                on_done(fn(spec, task))
+        else:
+            limit = self.in_flight or IN_FLIGHT_PER_WORKER * self.workers
+            results = self._pool.imap_unordered(
+                _call, ((fn, spec, chunk) for chunk in _chunks(tasks, self.batch)), limit)
+            try:
+                for records in results:
+                    for record in records:
+                        on_done(record)
+            finally:
+                results.close()  # stops the workers if on_done or Ctrl-C ended the loop early
+
+
+def _execute_dask(client, fn, spec, tasks, on_done, workers, in_flight, batch) -> None:
     import time
 
     from dask.base import tokenize
     from distributed import as_completed
 
-    client, cluster = _dask_client(scheduler, workers)
     # deterministic keys: a restarted client asking for a task still on the scheduler
     # attaches to it instead of running it twice
     token = tokenize(spec.to_toml() if hasattr(spec, "to_toml") else repr(spec),
@@ -627,10 +691,6 @@ def _execute_dask(fn, spec, tasks, on_done, workers, scheduler, in_flight, batch
         for fut in list(ac.futures):
             fut.cancel()
         raise
-    finally:
-        client.close()
-        if cluster is not None:
-            cluster.close()
 
 
 def _call(args):

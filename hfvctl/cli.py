@@ -325,17 +325,40 @@ def _scenario(args):
     return dataclasses.replace(base, **changes)
 
 
+def _requirements(texts, scenario):
+    from hfvctl.campaign import CampaignSpec
+    from hfvctl.requirements import parse_requirements
+
+    # the metric names a campaign of this horizon would have in its rows
+    columns = CampaignSpec(n=1, controllers=("aatc",), t_final=scenario.t_final).columns()
+    return parse_requirements(texts, columns)
+
+
+def _add_robustness(result, requirements, path: Path) -> None:
+    from hfvctl.campaign import result_row
+
+    row, _ = result_row(result)
+    m = json.loads(path.read_text())
+    m["requirements"] = [{"requirement": r.text, "value": r.value(row),
+                          "robustness": r.robustness(row)} for r in requirements]
+    m["robustness"] = min(x["robustness"] for x in m["requirements"])
+    _write_json(path, m)
+
+
 def cmd_simulate(args) -> int:
     from hfvctl.scenario_file import save_scenario
     from hfvctl.scenarios import run
 
     scenario = _scenario(args)
+    requirements = _requirements(args.require, scenario) if args.require else ()
     result = run(scenario, backend=args.backend,
                  progress=_progress_printer(scenario.label()))
     if result.status == "no_trim":
         print(f"hfvctl: error: {result.message}", file=sys.stderr)
         return EXIT_BAD_INPUT
     written = _write_run(result, Path(args.out), figures=not args.no_figures)
+    if requirements:
+        _add_robustness(result, requirements, Path(args.out) / "metrics.json")
     written.append(save_scenario(scenario, Path(args.out) / "scenario.toml"))
     for p in written:
         print(f"wrote {p}")
@@ -614,14 +637,16 @@ def _parser() -> argparse.ArgumentParser:
     sp.add_argument("--json", action="store_true")
     sp.set_defaults(func=cmd_stability)
 
-    def run_options(sp, defaults=True):
-        # simulate leaves them unset, so that only the flags given override --scenario
+    def run_options(sp, defaults=True, own_blocks=True):
+        # simulate leaves them unset, so that only the flags given override --scenario;
+        # own_blocks=False: a command that runs the built-in blocks on the compiled loop only
         d = (lambda v: v) if defaults else (lambda v: None)
         sp.add_argument("--preset", choices=list(PRESETS), default=d("tuned"))
         sp.add_argument("--t-final", type=_positive_float, default=d(200.0), help="horizon [s]")
-        sp.add_argument("--backend", choices=list(BACKENDS) + ["fast"], default="compiled",
-                        help="compiled (the loop traced into CasADi; 'fast' is its old name) "
-                             "or interconnect (python-control's dynamics)")
+        if own_blocks:
+            sp.add_argument("--backend", choices=list(BACKENDS) + ["fast"], default="compiled",
+                            help="compiled (the loop traced into CasADi; 'fast' is its old "
+                                 "name) or interconnect (python-control's dynamics)")
         sp.add_argument("--method", choices=list(METHODS), default=None,
                         help=f"integrator, default {SolverSettings().method} (CVODE-*: CasADi's "
                              "CVODES on the compiled backend, scikit-sundae on interconnect; "
@@ -631,11 +656,12 @@ def _parser() -> argparse.ArgumentParser:
                              "(range per method: see README)")
         sp.add_argument("--sample-rate", type=_positive_float, default=d(20.0),
                         help="output samples per second [Hz]")
-        sp.add_argument("--actuator-phi", metavar="MODULE:FUNCTION",
-                        help="a Phi actuator of your own: f('Phi') -> system")
-        sp.add_argument("--actuator-de", metavar="MODULE:FUNCTION",
-                        help="a delta_e actuator of your own: f('delta_e') -> system")
-        sp.add_argument("--params", help="parameter file (.toml or .json)")
+        if own_blocks:
+            sp.add_argument("--actuator-phi", metavar="MODULE:FUNCTION",
+                            help="a Phi actuator of your own: f('Phi') -> system")
+            sp.add_argument("--actuator-de", metavar="MODULE:FUNCTION",
+                            help="a delta_e actuator of your own: f('delta_e') -> system")
+            sp.add_argument("--params", help="parameter file (.toml or .json)")
         sp.add_argument("--no-figures", action="store_true")
         sp.add_argument("--out", required=True, help="output directory")
 
@@ -658,6 +684,9 @@ def _parser() -> argparse.ArgumentParser:
     sp.add_argument("--disturbance", metavar="FILE", help="disturbance profiles (TOML)")
     sp.add_argument("--seed", type=int, default=None,
                     help="seed of noise profiles that carry none (default 0)")
+    sp.add_argument("--require", action="append", metavar="REQUIREMENT",
+                    help="report this requirement's robustness in metrics.json (as "
+                         "`hfvctl worstcase --require`); repeat for several")
     sp.set_defaults(func=cmd_simulate)
 
     sp = sub.add_parser("campaign", help="Monte Carlo robustness campaign")
@@ -691,6 +720,10 @@ def _parser() -> argparse.ArgumentParser:
                         help="comma-separated: aatc, catc, lqr, MODULE:FUNCTION")
         sp.add_argument("--jobs", type=int, default=jobs, help="parallel runs")
         sp.set_defaults(func=func)
+
+    from hfvctl.commands import worstcase
+
+    worstcase.add_parser(sub, lambda sp, **kw: run_options(sp, own_blocks=False))
     return p
 
 

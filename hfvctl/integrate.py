@@ -555,6 +555,12 @@ def prefer_jit(value: bool = True) -> None:
 # output samples per CasADi call: between calls hfvctl checks the envelope, Ctrl-C and
 # progress; the restarts cost < 2 % of the steps (README, Performance)
 _CHUNK_SECONDS = 5.0
+#: Steps per output sample CasADi's CVODES may take inside a chunk before it gives up and
+#: the chunk is finished on scikit-sundae's root path (which has the full
+#: _CVODE_MAX_STEPS_PER_SAMPLE): a run that blows up between two samples otherwise spends
+#: up to 10⁶ steps there (measured: 105 s for one diverging robust L = 20 % sample, against
+#: ≈ 3 steps per sample on a nominal run and a few hundred on a chattering one).
+_CASADI_MAX_STEPS_PER_SAMPLE = 200
 _INTEGRATORS: dict = {}
 
 
@@ -583,9 +589,19 @@ def _build_integrator(problem: CompiledProblem, tau: np.ndarray, settings: Solve
         interp = ca.interpolant("inputs", "linear", [problem.T], problem.U.T.ravel())
         u = interp(t)
     dx, _ = tr.function(t, x, u, P[:npar])
-    dae = {"t": tau_s, "x": z, "p": P, "ode": dx / S}
+    ode = dx / S
+    if problem.envelope_indices is not None:
+        from hfvctl.envelope import margins
+
+        # outside the envelope the state is frozen: what follows a crossing is thrown away
+        # (the samples after it are integrated again on the root path), and a vehicle that
+        # has left it must not cost CVODES thousands of steps through its blow-up
+        inside = ca.mmin(ca.vertcat(*margins(x, *problem.envelope_indices,
+                                             problem.envelope_bounds))) >= 0
+        ode = ca.if_else(inside, ode, ca.DM.zeros(n))
+    dae = {"t": tau_s, "x": z, "p": P, "ode": ode}
     opts = {"reltol": settings.rtol, "abstol": abstol,
-            "max_num_steps": _CVODE_MAX_STEPS_PER_SAMPLE * (tau.size - 1),
+            "max_num_steps": _CASADI_MAX_STEPS_PER_SAMPLE * (tau.size - 1),
             "linear_multistep_method": method.split("-", 1)[1].lower(),
             # dense LAPACK LU: 35 % fewer steps than CasADi's default sparse LU here
             # (8 796 against 13 419 on the hysteresis AATC run, same results to 1e-9)

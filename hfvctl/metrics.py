@@ -32,7 +32,7 @@ import numpy as np
 __all__ = ["error_at", "max_abs_after", "window_rms", "chattering", "compute_metrics",
            "SAMPLE_TIMES", "burst_metrics", "burst_windows", "chattering_verdict",
            "CHATTER_THRESHOLDS", "CHATTER_SIGNALS", "BURST_START", "BURST_WIDTH",
-           "MIN_PARTIAL_WINDOW"]
+           "MIN_PARTIAL_WINDOW", "chattering_margin", "envelope_margin"]
 
 #: Times at which errors are reported [s].
 SAMPLE_TIMES = (50.0, 100.0, 150.0, 200.0)
@@ -286,6 +286,105 @@ def _flags(name: str, fig: dict, thr: dict, window: tuple[float, float]) -> list
     return out
 
 
+def _figure_margins(fig: dict, thr: dict) -> list[float]:
+    """Signed distances of one window's figures to the thresholds of :func:`_flags`,
+    each normalised by its threshold: negative exactly where :func:`_flags` flags."""
+    out = []
+    if thr["jumps"] == 0:  # any jump flags: how far the largest step is from J
+        if math.isfinite(fig["max_jump"]):
+            out.append((thr["jump"] - fig["max_jump"]) / thr["jump"])
+    else:  # more than k jumps flag: a count, normalised by k + 1/2 so that k jumps stay > 0
+        k = thr["jumps"] + 0.5
+        out.append((k - fig["jumps"]) / k)
+    tv, sc = fig["total_variation_per_s"], fig["sign_changes_per_s"]
+    if math.isfinite(tv):
+        tv_max = thr["total_variation_per_s"]
+        out.append((tv_max - tv) / tv_max)
+        if math.isfinite(sc):  # flagged only when both exceed: the larger margin counts
+            gate = thr["sign_change_total_variation_per_s"]
+            out.append(max((thr["sign_changes_per_s"] - sc) / thr["sign_changes_per_s"],
+                           (gate - tv) / gate))
+    return out
+
+
+def chattering_margin(verdict: dict) -> float:
+    """Continuous robustness of "no chattering" (SPEC 11) from :func:`chattering_verdict`.
+
+    The smallest, over signals, windows and figures, of (threshold − value) /
+    threshold: > 0 when no figure is flagged, < 0 when the verdict detects
+    chattering, |value| how far (the sign-change figure counts only with its
+    total-variation gate, so its margin is the larger of the two). ``1.0`` when
+    the run has no window to judge (it ended before the windows start).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from hfvctl.metrics import chattering_margin, chattering_verdict
+    >>> t = np.arange(0.0, 100.0 + 0.025, 0.05)
+    >>> de = 0.2 + 1e-3 * np.sin(0.1 * t)
+    >>> round(chattering_margin(chattering_verdict(t, {"delta_e": de})), 3)
+    0.986
+    >>> de[1500] += np.radians(1.0)            # one 1 deg step: twice the 0.5 deg jump
+    >>> round(chattering_margin(chattering_verdict(t, {"delta_e": de})), 3)
+    -1.0
+    """
+    margins = [m for name, sig in verdict["signals"].items()
+               for fig in sig["windows"].values()
+               for m in _figure_margins(fig, verdict["thresholds"][name])]
+    return float(min(margins)) if margins else 1.0
+
+
+def envelope_margin(result) -> float:
+    """Continuous robustness of "stays in the envelope" (SPEC 11) of a run.
+
+    A run that reached its horizon: the smallest, over the output samples and
+    the five bounds of :func:`hfvctl.envelope.margins`, of the margin the
+    vehicle kept as a fraction of the margin it was asked to keep: for V and h
+    the margin of the reference (``V_ref``, ``h_ref``; the initial trim when
+    the loop has no such output), for |α| the margin at the initial trim. 1
+    for a vehicle that follows its references at its trim α, near 0 for one
+    that nearly left. Normalising by the reference keeps a commanded climb from
+    counting as lost margin: with the trim as the yardstick every run of the
+    paper's manoeuvre would score ≈ 0.959 (the h_ref step to 85 000 ft + 4 700
+    ft eats 4 % of the h_max margin), whatever its dynamics.
+
+    A run that left the envelope (or whose solver failed) at t_d of a horizon
+    T: −max((T − t_d) / T, 1e-3), in [−1, −0.001], the earlier the more
+    negative; a run with no trim: −1.
+
+    Examples
+    --------
+    >>> from hfvctl.metrics import envelope_margin
+    >>> from hfvctl.scenarios import Scenario, run
+    >>> 0.9 < envelope_margin(run(Scenario(t_final=5.0))) <= 1.0
+    True
+    """
+    from hfvctl.envelope import margins
+
+    sc = result.scenario
+    if result.status == "no_trim" or result.t.size == 0:
+        return -1.0
+    if not result.ok:
+        t_d = result.diverged_at if result.diverged_at is not None else float(result.t[-1])
+        return -max((sc.t_final - t_d) / sc.t_final, 1e-3)
+    x = result.states
+    idx = sc.envelope.indices(result.state_labels)
+    bounds = sc.envelope.bounds()
+    kept = np.array(margins(x, *idx, bounds))  # (5, samples): |α|, V low, V high, h low, h high
+    asked = np.repeat(kept[:, :1], x.shape[1], axis=1)
+    alpha_max, V_min, V_max, h_min, h_max = bounds
+    labels = result.output_labels
+    if "V_ref" in labels:
+        V_ref = result["V_ref"]
+        asked[1], asked[2] = V_ref - V_min, V_max - V_ref
+    if "h_ref" in labels:
+        h_ref = result["h_ref"]
+        asked[3], asked[4] = h_ref - h_min, h_max - h_ref
+    if not np.all(asked > 0.0):  # trim or reference outside the envelope: nothing to keep
+        return -1.0
+    return float(np.min(kept / asked))
+
+
 def chattering_verdict(t, signals: dict, start: float = BURST_START,
                        width: float = BURST_WIDTH, thresholds: dict | None = None) -> dict:
     """Does a run chatter or burst? SPEC 10, over :func:`burst_windows`.
@@ -389,7 +488,8 @@ def compute_metrics(result, sample_times=SAMPLE_TIMES, after: float = 20.0,
                "backend": result.backend, "wall_time_s": result.wall_time,
                "controller": getattr(result.scenario, "controller_name", None),
                "solver": {"method": result.scenario.solver.method,
-                          "rtol": result.scenario.solver.rtol, **result.solver_stats}}
+                          "rtol": result.scenario.solver.rtol, **result.solver_stats},
+               "envelope_margin": envelope_margin(result)}
     if t.size < 2:
         return m
     for name in ("e_V", "e_h"):
@@ -412,6 +512,7 @@ def compute_metrics(result, sample_times=SAMPLE_TIMES, after: float = 20.0,
         changes, rms = chattering(t, result[name], (a, t[-1]))
         m["chattering"][name] = {"sign_changes_per_s": changes, "rate_rms": rms}
     verdict = chattering_verdict(t, {n: result[n] for n in CHATTER_SIGNALS}, after, burst_width)
+    m["chattering"]["margin"] = chattering_margin(verdict)
     m["chattering"]["detected"] = verdict.pop("detected")
     m["chattering"]["reason"] = verdict.pop("reason")
     m["bursts"] = verdict

@@ -430,26 +430,56 @@ class DispersionSpec:
         """
         if not isinstance(rng, np.random.Generator):
             raise ValueError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
+        # drawn even when unused: fixed order, same values in every case
+        return self.sample_at([d.draw(rng) for d in self.dispersions], nominal, actuator_case)
+
+    def box(self) -> np.ndarray:
+        """The supports of the variates, ``(len(dispersions), 2)``: the search space of a
+        worst-case search (uniform ±1, normal ±3), in :attr:`dispersions` order."""
+        return np.array([d.support() for d in self.dispersions], dtype=float).reshape(-1, 2)
+
+    def sample_at(self, z, nominal: HFVParams | None = None,
+                  actuator_case: str | None = None) -> Sample:
+        """The :class:`Sample` of given variates ``z`` (one per dispersion, in
+        :attr:`dispersions` order, inside :meth:`box`): what :meth:`sample` gives
+        for the variates it draws.
+
+        Examples
+        --------
+        >>> import numpy as np
+        >>> from hfvctl.uncertainty import Dispersion, DispersionSpec
+        >>> spec = DispersionSpec((Dispersion("m", spread=0.1),))
+        >>> spec.sample_at([-1.0]).params.m      # the lower end of m's ±10 %
+        270.0
+        """
         nominal = _DEFAULT_NOMINAL if nominal is None else nominal
         if not isinstance(nominal, HFVParams):
             raise ValueError(f"nominal must be HFVParams, got {type(nominal).__name__}")
         if actuator_case is not None and actuator_case not in ACTUATOR_CASES:
             raise ValueError(f"unknown actuator case {actuator_case!r}; expected one of "
                              f"{ACTUATOR_CASES}")
+        z = np.asarray(z, dtype=float).reshape(-1)
+        if z.size != len(self.dispersions):
+            raise ValueError(f"expected {len(self.dispersions)} variates (one per dispersed "
+                             f"field), got {z.size}")
+        box = self.box()
+        bad = [f"{d.field} = {v!r}" for d, v, (lo, hi) in zip(self.dispersions, z, box)
+               if not lo - 1e-12 <= v <= hi + 1e-12]  # NaN fails both
+        if bad:
+            raise ValueError(f"variates outside their support: {', '.join(bad)}")
         self.validate(nominal)
         used = {None: DEADZONE_FIELDS + BOUC_WEN_FIELDS, "ideal": (),
                 "deadzone": DEADZONE_FIELDS, "hysteresis": BOUC_WEN_FIELDS}[actuator_case]
         params: dict[str, object] = {}
         actuators: dict[str, dict[str, float]] = {}
-        for d in self.dispersions:
-            z = d.draw(rng)  # drawn even when unused: fixed order, same values in every case
+        for d, zi in zip(self.dispersions, z.tolist()):
             sig = _split_actuator(d.field)
             if d.field == "beta":
-                params["beta"] = tuple(d.apply(b, z) for b in nominal.beta)
+                params["beta"] = tuple(d.apply(b, zi) for b in nominal.beta)
             elif sig is None:
-                params[d.field] = d.apply(getattr(nominal, d.field), z)
+                params[d.field] = d.apply(getattr(nominal, d.field), zi)
             elif sig[1] in used:
-                actuators.setdefault(sig[0], {})[sig[1]] = d.apply(_actuator_nominal(*sig), z)
+                actuators.setdefault(sig[0], {})[sig[1]] = d.apply(_actuator_nominal(*sig), zi)
         return _make_sample(nominal, params, actuators, "dispersed sample")
 
 
