@@ -39,12 +39,15 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import NamedTuple
 
 import control as ct
 import numpy as np
 
+from hfvctl import _toml
 from hfvctl.model import V_GUARD
 from hfvctl.params import HFVParams
 
@@ -60,6 +63,12 @@ __all__ = [
     "CONTROLLERS",
     "catc",
     "get_preset",
+    "parse_preset",
+    "preset_to_dict",
+    "preset_from_dict",
+    "preset_to_toml",
+    "preset_from_toml",
+    "load_preset",
     "gain_signs",
     "controller_constants",
     "trim_schedule",
@@ -115,7 +124,8 @@ class StageGains:
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
             v = getattr(self, f.name)
-            if not isinstance(v, (int, float)) or not math.isfinite(v):
+            # a bool is an int to Python, but `k = true` in a preset file is a mistake
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
                 raise ValueError(f"StageGains.{f.name} must be a finite number, got {v!r}")
         if self.k <= 0:
             raise ValueError(f"StageGains.k must be positive (gain signs come from the "
@@ -179,16 +189,22 @@ class ControllerParams:
         if self.iota_law not in ("decaying", "constant"):
             raise ValueError(f"unknown iota_law {self.iota_law!r}; "
                              "expected 'decaying' or 'constant'")
+        if not isinstance(self.feedforward, bool):
+            raise ValueError(f"ControllerParams.feedforward must be true or false, got "
+                             f"{self.feedforward!r}")
+        if not isinstance(self.name, str):
+            raise ValueError(f"ControllerParams.name must be a string, got {self.name!r}")
         for n in ("iota_num", "iota_offset", "iota0"):
             v = getattr(self, n)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+            if not (isinstance(v, (int, float)) and not isinstance(v, bool)
+                    and math.isfinite(v) and v > 0):
                 raise ValueError(f"ControllerParams.{n} must be positive and finite, got {v!r}")
         if self.feedforward_schedule not in ("initial", "reference"):
             raise ValueError(f"unknown feedforward_schedule {self.feedforward_schedule!r}; "
                              "expected 'initial' or 'reference'")
-        span = tuple(self.schedule_span)
-        if len(span) != 2 or not all(isinstance(v, (int, float)) and math.isfinite(v) and v > 0
-                                     for v in span):
+        span = tuple(self.schedule_span) if isinstance(self.schedule_span, (list, tuple)) else ()
+        if len(span) != 2 or not all(isinstance(v, (int, float)) and not isinstance(v, bool)
+                                     and math.isfinite(v) and v > 0 for v in span):
             raise ValueError(f"ControllerParams.schedule_span must be two positive numbers "
                              f"(ΔV ft/s, Δh ft), got {self.schedule_span!r}")
         object.__setattr__(self, "schedule_span", tuple(float(v) for v in span))
@@ -274,14 +290,122 @@ def catc(params: ControllerParams, iota0: float = 0.1) -> ControllerParams:
     return params.replace(iota_law="constant", iota0=iota0, **changes)
 
 
-def get_preset(preset: str, controller: str = "aatc") -> ControllerParams:
-    """The preset design ``preset`` for ``controller`` (``aatc`` or ``catc``)."""
-    if preset not in PRESETS:
-        raise ValueError(f"unknown preset {preset!r}; expected one of {tuple(PRESETS)}")
+def get_preset(preset: str | ControllerParams, controller: str = "aatc") -> ControllerParams:
+    """The preset design ``preset`` for ``controller`` (``aatc`` or ``catc``).
+
+    Parameters
+    ----------
+    preset : str or ControllerParams
+        A name in :data:`PRESETS`, or a design of your own (e.g. read by
+        :func:`load_preset`): a preset like the named ones, its CATC being
+        :func:`catc` of it.
+    controller : str
+        ``aatc`` (the design itself) or ``catc``.
+    """
+    if isinstance(preset, ControllerParams):
+        design = preset
+    elif isinstance(preset, str) and preset in PRESETS:
+        design = PRESETS[preset]
+    else:
+        raise ValueError(f"unknown preset {preset!r}; expected one of {tuple(PRESETS)} "
+                         "or a ControllerParams")
     if controller not in CONTROLLERS:
         raise ValueError(f"unknown controller {controller!r}; expected one of {CONTROLLERS}")
-    design = PRESETS[preset]
     return catc(design) if controller == "catc" else design
+
+
+def preset_to_dict(params: ControllerParams) -> dict:
+    """Plain data of a design: its :meth:`~ControllerParams.to_dict` fields, a table per stage.
+
+    ``schedule_span`` becomes a list (TOML has no tuples); :func:`preset_from_dict`
+    reads it back to an equal :class:`ControllerParams`.
+    """
+    d = params.to_dict()
+    d["schedule_span"] = list(d["schedule_span"])
+    return d
+
+
+_STAGE_FIELDS = tuple(f.name for f in dataclasses.fields(StageGains))
+_TOP_FIELDS = tuple(f.name for f in dataclasses.fields(ControllerParams) if f.name not in STAGES)
+
+
+def preset_from_dict(data: Mapping, source: str = "preset") -> ControllerParams:
+    """A :class:`ControllerParams` from :func:`preset_to_dict`'s data, validated.
+
+    Every stage table (``[V]``, ``[h]``, ``[gamma]``, ``[theta]``, ``[Q]``) must be
+    given; unknown keys, missing stages and values the constructors refuse
+    (wrong sign, NaN, a wrong type) raise a ``ValueError`` naming ``source``
+    and the field.
+    """
+    if not isinstance(data, Mapping):
+        raise ValueError(f"{source}: a preset is a table of fields, got {type(data).__name__}")
+    unknown = sorted(set(data) - set(STAGES) - set(_TOP_FIELDS))
+    if unknown:
+        raise ValueError(f"{source}: unknown preset field(s) {unknown}; expected the stage "
+                         f"tables {list(STAGES)} and some of {list(_TOP_FIELDS)}")
+    missing = [s for s in STAGES if s not in data]
+    if missing:
+        raise ValueError(f"{source}: missing stage table(s) {['[' + s + ']' for s in missing]}"
+                         " (every stage's k is needed)")
+    stages = {}
+    try:
+        for s in STAGES:
+            table = data[s]
+            if not isinstance(table, Mapping):
+                raise ValueError(f"[{s}] must be a table of gains, got {table!r}")
+            bad = sorted(set(table) - set(_STAGE_FIELDS))
+            if bad:
+                raise ValueError(f"[{s}]: unknown gain(s) {bad}; expected some of "
+                                 f"{list(_STAGE_FIELDS)}")
+            if "k" not in table:
+                raise ValueError(f"[{s}]: k is required")
+            try:
+                stages[s] = StageGains(**table)
+            except ValueError as exc:  # name the stage: "StageGains.k" alone is ambiguous
+                raise ValueError(f"[{s}]: {exc}") from None
+        top = {k: v for k, v in data.items() if k not in STAGES}
+        return ControllerParams(**stages, **top)
+    except ValueError as exc:
+        raise ValueError(f"{source}: {exc}") from None
+
+
+def preset_to_toml(params: ControllerParams) -> str:
+    """TOML text of a design (a preset file: ``hfvctl preset NAME > FILE.toml`` writes one).
+
+    Floats are written in their shortest round-trip form, so
+    ``preset_from_toml(preset_to_toml(p)) == p`` to the last bit.
+    """
+    from hfvctl import __version__
+
+    return (f"# hfvctl preset {params.name!r}, written by hfvctl {__version__}\n"
+            "# numbers only: a preset file never makes hfvctl import or run code\n"
+            + _toml.dumps(preset_to_dict(params)))
+
+
+def preset_from_toml(text: str, source: str = "preset") -> ControllerParams:
+    """Read a preset written by :func:`preset_to_toml` (or by hand)."""
+    return preset_from_dict(_toml.loads(text, source), source)
+
+
+def load_preset(path: str | Path) -> ControllerParams:
+    """Read a preset file; a missing file is a ``FileNotFoundError`` naming it."""
+    return preset_from_dict(_toml.load(path, "preset file"), str(path))
+
+
+def parse_preset(text: str) -> str | ControllerParams:
+    """A ``--preset`` value: a name in :data:`PRESETS` (kept as the name), else a preset file.
+
+    Returns the name itself, so that what is stored (campaign and scenario
+    files) stays the name, or the :class:`ControllerParams` read from the
+    file, so that what is stored is the file's contents, not its path.
+    """
+    if text in PRESETS:
+        return text
+    path = Path(text)
+    if path.suffix.lower() == ".toml" or path.exists():
+        return load_preset(path)
+    raise ValueError(f"unknown preset {text!r}; expected one of {tuple(PRESETS)} "
+                     "or a preset file (FILE.toml)")
 
 
 @dataclass(frozen=True)
