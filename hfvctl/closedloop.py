@@ -142,8 +142,10 @@ class ClosedLoopSpec:
         ``e_V``, ``e_h`` itself (:func:`tracking_errors`).
     actuators : str
         ``ideal``, ``deadzone`` (Case 1) or ``hysteresis`` (Case 2).
-    preset : str
-        ``paper``, ``tuned`` or ``tuned_floor`` (ignored if ``design`` is given).
+    preset : str or ControllerParams
+        A name in :data:`~hfvctl.controllers.PRESETS` or a design used as a
+        preset (CATC: :func:`~hfvctl.controllers.catc` of it); ignored if
+        ``design`` is given.
     params : HFVParams
         The vehicle (truth): the parameters the plant integrates and trims at.
     design : ControllerParams, optional
@@ -173,7 +175,7 @@ class ClosedLoopSpec:
 
     controller: str = "aatc"
     actuators: str = "ideal"
-    preset: str = "tuned"
+    preset: str | ControllerParams = "tuned"
     params: HFVParams = field(default_factory=HFVParams)
     design: ControllerParams | None = None
     V0: float = 7700.0
@@ -419,7 +421,8 @@ def _lqr_design(model: HFVParams, V0: float, h0: float, trim):
 
 
 def build_closed_loop(controller: str = "aatc", actuators: str = "ideal",
-                      preset: str = "tuned", params: HFVParams | None = None,
+                      preset: str | ControllerParams = "tuned",
+                      params: HFVParams | None = None,
                       design: ControllerParams | None = None, **kwargs
                       ) -> ct.InterconnectedSystem:
     """Build the closed loop as a :func:`control.interconnect` system.
@@ -431,8 +434,9 @@ def build_closed_loop(controller: str = "aatc", actuators: str = "ideal",
         :class:`ClosedLoopSpec`).
     actuators : str
         ``ideal``, ``deadzone`` or ``hysteresis``.
-    preset : str
-        ``paper``, ``tuned`` or ``tuned_floor``.
+    preset : str or ControllerParams
+        A preset name (``paper``, ``tuned``, ``tuned_floor``, ``robust``) or a
+        design used as a preset.
     params : HFVParams, optional
         Plant parameters.
     design : ControllerParams, optional

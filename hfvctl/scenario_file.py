@@ -4,7 +4,13 @@
 ``hfvctl simulate --scenario DIR/scenario.toml`` reproduces the run to the
 last digit (floats are written in their shortest round-trip form). A block
 of your own travels as its ``"MODULE:FUNCTION"`` name; a Python object
-cannot be written.
+cannot be written. A named preset is written as its name (``preset =
+"robust"``); a design used as a preset (``--preset FILE.toml``) as its
+contents, a ``[preset]`` table with a table per stage (never a path).
+
+Reading a file imports nothing; :func:`code_references` lists the
+``MODULE:FUNCTION`` names a scenario would import when it runs, so that the
+CLI can refuse the ones the user did not give on the command line.
 
 Examples
 --------
@@ -23,7 +29,7 @@ from pathlib import Path
 
 from hfvctl import __version__, _toml
 from hfvctl._io import atomic_write_text
-from hfvctl.controllers import STAGES, ControllerParams, StageGains
+from hfvctl.controllers import ControllerParams, preset_from_dict, preset_to_dict
 from hfvctl.disturbances import Disturbances
 from hfvctl.envelope import Envelope
 from hfvctl.integrate import SolverSettings
@@ -31,7 +37,7 @@ from hfvctl.params import HFVParams
 from hfvctl.scenarios import Scenario
 
 __all__ = ["scenario_to_dict", "scenario_from_dict", "scenario_to_toml", "scenario_from_toml",
-           "save_scenario", "load_scenario"]
+           "save_scenario", "load_scenario", "code_references"]
 
 _SCALARS = ("case", "controller", "preset", "t_final", "V_c", "h_c", "V0", "h0", "d_V",
             "d_gamma", "d_Q", "sample_rate", "servo_tau", "seed")
@@ -50,6 +56,8 @@ def scenario_to_dict(sc: Scenario) -> dict:
     """Plain data of every field (``None`` fields left out)."""
     d: dict = {k: getattr(sc, k) for k in _SCALARS}
     d["controller"] = _named(sc.controller, "controller")
+    if isinstance(sc.preset, ControllerParams):  # its contents, a table: a file travels whole
+        d["preset"] = preset_to_dict(sc.preset)
     solver = dataclasses.asdict(sc.solver)
     if solver["max_step"] == math.inf:
         del solver["max_step"]
@@ -59,7 +67,7 @@ def scenario_to_dict(sc: Scenario) -> dict:
     if sc.design_params is not None:
         d["design_params"] = sc.design_params.to_dict()
     if sc.design is not None:
-        d["design"] = dataclasses.asdict(sc.design)
+        d["design"] = preset_to_dict(sc.design)
     if sc.actuator_overrides:
         d["actuator_overrides"] = {s: dict(f) for s, f in sc.actuator_overrides.items()}
     if sc.actuator_blocks:
@@ -79,6 +87,8 @@ def scenario_from_dict(data: dict, source: str = "scenario") -> Scenario:
         raise ValueError(f"{source}: unknown scenario key(s) {unknown}; expected some of "
                          f"{list(_SCALARS + _TABLES)}")
     kw = {k: data[k] for k in _SCALARS if k in data}
+    if isinstance(data.get("preset"), dict):
+        kw["preset"] = preset_from_dict(data["preset"], f"{source}: [preset]")
 
     def build(key, make):
         if key in data:
@@ -91,7 +101,8 @@ def scenario_from_dict(data: dict, source: str = "scenario") -> Scenario:
     build("envelope", lambda t: Envelope(**t))
     build("params", HFVParams.from_dict)
     build("design_params", HFVParams.from_dict)
-    build("design", _design_from_dict)
+    if "design" in data:
+        kw["design"] = preset_from_dict(data["design"], f"{source}: [design]")
     build("actuator_overrides", lambda t: {s: dict(f) for s, f in t.items()})
     build("actuator_blocks", dict)
     build("disturbances", lambda t: Disturbances.from_dict(t, f"{source} [disturbances]"))
@@ -101,10 +112,19 @@ def scenario_from_dict(data: dict, source: str = "scenario") -> Scenario:
         raise ValueError(f"{source}: {exc}") from None
 
 
-def _design_from_dict(t: dict) -> ControllerParams:
-    t = dict(t)
-    stages = {s: StageGains(**t.pop(s)) for s in STAGES if s in t}
-    return ControllerParams(**stages, **t)
+def code_references(sc: Scenario) -> list[tuple[str, str]]:
+    """The ``MODULE:FUNCTION`` names ``sc`` imports when it runs, as ``(what, name)``.
+
+    ``what`` is ``controller`` or ``<signal> actuator``. Reading a scenario
+    file imports nothing: running it imports these.
+    """
+    refs = []
+    if isinstance(sc.controller, str) and ":" in sc.controller:
+        refs.append(("controller", sc.controller))
+    for signal, block in (sc.actuator_blocks or {}).items():
+        if isinstance(block, str):
+            refs.append((f"{signal} actuator", block))
+    return refs
 
 
 def scenario_to_toml(sc: Scenario) -> str:

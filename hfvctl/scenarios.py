@@ -91,8 +91,11 @@ class Scenario:
         a factory ``f(design_params, design_trim)``, or ``"MODULE:FUNCTION"``
         (the form that crosses process boundaries and scenario files). Runs
         with anything but AATC / CATC use the interconnect backend.
-    preset : str
-        ``paper``, ``tuned`` or ``tuned_floor``.
+    preset : str or ControllerParams
+        A name in :data:`~hfvctl.controllers.PRESETS` (``paper``, ``tuned``,
+        ``tuned_floor``, ``robust``) or a design of your own used as a preset
+        (e.g. :func:`~hfvctl.controllers.load_preset`): ``catc`` runs
+        :func:`~hfvctl.controllers.catc` of it, as for the named ones.
     t_final : float
         Horizon [s].
     V_c, h_c : float
@@ -132,7 +135,7 @@ class Scenario:
 
     case: str = "ideal"
     controller: str = "aatc"
-    preset: str = "tuned"
+    preset: str | ControllerParams = "tuned"
     t_final: float = 200.0
     V_c: float = 8000.0
     h_c: float = 86000.0
@@ -160,9 +163,10 @@ class Scenario:
         if isinstance(c, str) and c not in BUILTIN_CONTROLLERS and ":" not in c:
             raise ValueError(f"unknown controller {c!r}; expected one of {BUILTIN_CONTROLLERS} "
                              "or MODULE:FUNCTION")
-        if self.design is None and self.preset not in PRESETS:
+        if not (isinstance(self.preset, ControllerParams) or self.design is not None
+                or self.preset in PRESETS):
             raise ValueError(f"unknown preset {self.preset!r}; expected one of "
-                             f"{tuple(PRESETS)}")
+                             f"{tuple(PRESETS)} or a ControllerParams")
         _positive("Scenario", "t_final", self.t_final)
         _positive("Scenario", "sample_rate", self.sample_rate)
         _positive("Scenario", "V_c", self.V_c)
@@ -237,7 +241,10 @@ class Scenario:
         c = self.controller_name
         if c not in PRESET_CONTROLLERS:  # presets are AATC / CATC designs
             return f"{self.case}/{c}"
-        return f"{self.case}/{c}/{self.preset if self.design is None else 'custom'}"
+        if self.design is not None:
+            return f"{self.case}/{c}/custom"
+        preset = self.preset.name if isinstance(self.preset, ControllerParams) else self.preset
+        return f"{self.case}/{c}/{preset}"
 
 
 class SimulationDiverged(RuntimeError):

@@ -13,7 +13,7 @@ from collections.abc import Callable, Sequence
 
 from hfvctl._pool import imap_unordered
 from hfvctl.actuators import ACTUATOR_CASES
-from hfvctl.controllers import CONTROLLERS
+from hfvctl.controllers import CONTROLLERS, ControllerParams
 from hfvctl.metrics import compute_metrics
 from hfvctl.scenarios import Scenario, SimulationResult, SolverSettings, run
 
@@ -22,10 +22,14 @@ __all__ = ["comparison_scenarios", "run_many", "run_comparison", "comparison_met
 
 
 def comparison_scenarios(cases: Sequence[str] = ACTUATOR_CASES,
-                         controllers: Sequence[str] = CONTROLLERS, preset: str = "tuned",
+                         controllers: Sequence[str] = CONTROLLERS,
+                         preset: str | ControllerParams = "tuned",
                          t_final: float = 200.0, solver: SolverSettings | None = None,
                          **fields) -> list[Scenario]:
-    """One :class:`Scenario` per (case, controller), in that order."""
+    """One :class:`Scenario` per (case, controller), in that order.
+
+    ``preset`` is a name or a design used as a preset (CATC: ``catc()`` of it).
+    """
     solver = SolverSettings() if solver is None else solver
     return [Scenario(case=c, controller=k, preset=preset, t_final=t_final, solver=solver,
                      **fields) for c in cases for k in controllers]
@@ -79,7 +83,8 @@ def _indexed(item):
 
 
 def run_comparison(cases: Sequence[str] = ACTUATOR_CASES,
-                   controllers: Sequence[str] = CONTROLLERS, preset: str = "tuned",
+                   controllers: Sequence[str] = CONTROLLERS,
+                   preset: str | ControllerParams = "tuned",
                    t_final: float = 200.0, solver: SolverSettings | None = None,
                    backend: str = "compiled", jobs: int = 1, on_done=None, **fields
                    ) -> dict[str, dict[str, SimulationResult]]:
