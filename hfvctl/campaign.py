@@ -54,7 +54,7 @@ from hfvctl import __version__, _toml
 from hfvctl._io import atomic_write_text
 from hfvctl.actuators import ACTUATOR_CASES
 from hfvctl.closedloop import BUILTIN_CONTROLLERS
-from hfvctl.controllers import PRESETS
+from hfvctl.controllers import PRESETS, ControllerParams, preset_from_dict, preset_to_dict
 from hfvctl.disturbances import Disturbances
 from hfvctl.integrate import SolverSettings
 from hfvctl.metrics import compute_metrics, max_abs_after, window_rms
@@ -114,8 +114,9 @@ class CampaignSpec:
     """Actuator cases, each run on every sample."""
     controllers: tuple[str, ...] = ("aatc", "catc")
     """Controllers, each run on every sample and case (compared pairwise)."""
-    preset: str = "tuned"
-    """Controller preset."""
+    preset: str | ControllerParams = "tuned"
+    """Controller preset: a name in ``PRESETS`` (stored by name) or a design used as a
+    preset, e.g. read from a preset file (stored as its contents, a ``[preset]`` table)."""
     dispersion: DispersionSpec | str = "10%"
     """Dispersion of the truth model (a spec, a level such as ``"10%"`` or a TOML path)."""
     disturbances: Disturbances | None = None
@@ -148,8 +149,9 @@ class CampaignSpec:
                for s, b in blocks.items()):
             raise ValueError(f"actuator_blocks must map Phi / delta_e to 'MODULE:FUNCTION', got "
                              f"{blocks!r}")
-        if self.preset not in PRESETS:
-            raise ValueError(f"unknown preset {self.preset!r}; expected one of {tuple(PRESETS)}")
+        if not (isinstance(self.preset, ControllerParams) or self.preset in PRESETS):
+            raise ValueError(f"unknown preset {self.preset!r}; expected one of {tuple(PRESETS)} "
+                             "or a ControllerParams")
         if isinstance(self.dispersion, str):
             object.__setattr__(self, "dispersion", parse_dispersion(self.dispersion))
         if not isinstance(self.dispersion, DispersionSpec):
@@ -249,7 +251,10 @@ class CampaignSpec:
     def to_dict(self) -> dict:
         """Plain data (what ``campaign.toml`` holds, less the version)."""
         d = {"n": self.n, "seed": self.seed, "cases": list(self.cases),
-             "controllers": list(self.controllers), "preset": self.preset,
+             "controllers": list(self.controllers),
+             # a name stays a name (old campaign.toml files); a design is its contents
+             "preset": (preset_to_dict(self.preset) if isinstance(self.preset, ControllerParams)
+                        else self.preset),
              "t_final": float(self.t_final), "sample_rate": float(self.sample_rate),
              "design_model": self.design_model,
              "solver": {"method": self.solver.method, "rtol": self.solver.rtol,
@@ -280,6 +285,8 @@ class CampaignSpec:
         disp, dist = data.pop("dispersion", {}), data.pop("disturbances", None)
         dispersion = dispersion_from_dict(disp, source)
         disturbances = Disturbances.from_dict(dist, source) if dist is not None else None
+        if isinstance(data.get("preset"), dict):
+            data["preset"] = preset_from_dict(data["preset"], f"{source}: [preset]")
         return cls(dispersion=dispersion, disturbances=disturbances, solver=solver,
                    **{k: tuple(v) if isinstance(v, list) else v for k, v in data.items()})
 
