@@ -48,6 +48,17 @@ def _positive_float(text: str) -> float:
     return value
 
 
+def _preset(text: str):
+    """``--preset NAME|FILE.toml``: the name, or the file's design (validated here, so a bad
+    file stops the command before anything is written)."""
+    from hfvctl.controllers import parse_preset
+
+    try:
+        return parse_preset(text)
+    except (ValueError, FileNotFoundError) as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
 def _params(args):
     from hfvctl.params import HFVParams, load_params
 
@@ -167,6 +178,13 @@ def cmd_figure(args) -> int:
     out = Path(args.out)
     path = save_figure(figure_actuators(), out / "fig1_actuators.png")
     print(f"wrote {path}")
+    return 0
+
+
+def cmd_preset(args) -> int:
+    from hfvctl.controllers import get_preset, preset_to_toml
+
+    sys.stdout.write(preset_to_toml(get_preset(args.preset, args.controller)))
     return 0
 
 
@@ -293,6 +311,29 @@ def _actuator_blocks(args, base=None):
     return blocks or None
 
 
+#: The flag that names each kind of code reference on the command line.
+_CODE_FLAGS = {"controller": "--controller", "Phi actuator": "--actuator-phi",
+               "delta_e actuator": "--actuator-de"}
+
+
+def _refuse_code_from_file(scenario, args) -> None:
+    """Files are data: a ``MODULE:FUNCTION`` that only the scenario file names is refused.
+
+    Allowed: ``--allow-code``, or the same name given on the command line (the user typed
+    it). Raises ``ValueError`` (one line: the file, the name, the flag to pass).
+    """
+    from hfvctl.scenario_file import code_references
+
+    if args.allow_code:
+        return
+    typed = {args.controller, args.actuator_phi, args.actuator_de} - {None}
+    for what, ref in code_references(scenario):
+        if ref not in typed:
+            raise ValueError(f"{args.scenario} names code to import ({what} {ref!r}); a file "
+                             f"does not make hfvctl run code: pass {_CODE_FLAGS[what]} {ref} "
+                             "or --allow-code if you trust it")
+
+
 def _scenario(args):
     """The run: a ``--scenario`` file (or the defaults), then every flag given on top."""
     import dataclasses
@@ -303,6 +344,8 @@ def _scenario(args):
         from hfvctl.scenario_file import load_scenario
 
         base = load_scenario(args.scenario)
+        if args.preset is not None:  # the preset given replaces the file's design too
+            base = dataclasses.replace(base, design=None)
     else:
         base = Scenario()
     changes = {f: getattr(args, f) for f in ("case", "controller", "preset", "t_final",
@@ -322,7 +365,10 @@ def _scenario(args):
     blocks = _actuator_blocks(args, base.actuator_blocks)
     if blocks:
         changes["actuator_blocks"] = blocks
-    return dataclasses.replace(base, **changes)
+    scenario = dataclasses.replace(base, **changes)
+    if args.scenario:
+        _refuse_code_from_file(scenario, args)
+    return scenario
 
 
 def cmd_simulate(args) -> int:
@@ -608,8 +654,18 @@ def _parser() -> argparse.ArgumentParser:
     sp.add_argument("--out", required=True, help="output directory")
     sp.set_defaults(func=cmd_figure)
 
+    preset_help = (f"a preset name ({', '.join(PRESETS)}) or a preset file FILE.toml "
+                   "('hfvctl preset NAME > FILE.toml' writes one to start from)")
+
+    sp = sub.add_parser("preset", help="print a preset as a preset file (TOML)")
+    sp.add_argument("preset", type=_preset, metavar="NAME|FILE.toml", help=preset_help)
+    sp.add_argument("--controller", choices=["aatc", "catc"], default="aatc",
+                    help="catc: the preset's CATC comparator (constant iota, c = 0)")
+    sp.set_defaults(func=cmd_preset)
+
     sp = sub.add_parser("stability", help="local stability of a preset's proportional part")
-    sp.add_argument("--preset", choices=list(PRESETS), default="tuned")
+    sp.add_argument("--preset", type=_preset, default="tuned", metavar="NAME|FILE.toml",
+                    help=preset_help)
     sp.add_argument("--params", help="parameter file (.toml or .json)")
     sp.add_argument("--json", action="store_true")
     sp.set_defaults(func=cmd_stability)
@@ -617,7 +673,8 @@ def _parser() -> argparse.ArgumentParser:
     def run_options(sp, defaults=True):
         # simulate leaves them unset, so that only the flags given override --scenario
         d = (lambda v: v) if defaults else (lambda v: None)
-        sp.add_argument("--preset", choices=list(PRESETS), default=d("tuned"))
+        sp.add_argument("--preset", type=_preset, default=d("tuned"), metavar="NAME|FILE.toml",
+                        help=preset_help + ("" if defaults else "; default tuned"))
         sp.add_argument("--t-final", type=_positive_float, default=d(200.0), help="horizon [s]")
         sp.add_argument("--backend", choices=list(BACKENDS) + ["fast"], default="compiled",
                         help="compiled (the loop traced into CasADi; 'fast' is its old name) "
@@ -658,6 +715,9 @@ def _parser() -> argparse.ArgumentParser:
     sp.add_argument("--disturbance", metavar="FILE", help="disturbance profiles (TOML)")
     sp.add_argument("--seed", type=int, default=None,
                     help="seed of noise profiles that carry none (default 0)")
+    sp.add_argument("--allow-code", action="store_true",
+                    help="let the --scenario file's MODULE:FUNCTION blocks be imported and run "
+                         "(refused otherwise, unless given as --controller/--actuator-* too)")
     sp.set_defaults(func=cmd_simulate)
 
     sp = sub.add_parser("campaign", help="Monte Carlo robustness campaign")
