@@ -45,6 +45,7 @@ import numpy as np
 from hfvctl import __version__, _toml
 from hfvctl.actuators import ACTUATOR_CASES
 from hfvctl.campaign import CampaignSpec, Executor, sample_record
+from hfvctl.controllers import ControllerParams
 from hfvctl.disturbances import Disturbances
 from hfvctl.integrate import SolverSettings
 from hfvctl.requirements import Requirement, parse_requirements
@@ -84,8 +85,8 @@ class SearchSpec:
     """Actuator case."""
     controller: str = "aatc"
     """Controller (``aatc``, ``catc``, ``lqr``)."""
-    preset: str = "tuned"
-    """Controller preset."""
+    preset: str | ControllerParams = "tuned"
+    """Controller preset: a name or a design (a preset file's contents)."""
     dispersion: DispersionSpec | str = "10%"
     """The uncertainty box: a spec, a level such as ``"20%"`` or a TOML path."""
     disturbances: Disturbances | None = None
