@@ -947,6 +947,7 @@ def summarize_store(store: CampaignStore) -> dict:
     """:func:`summarize` of a campaign's store, by SQL and sorted scans: memory bounded
     independently of the number of rows."""
     db = store.store
+    db.large_cache()
     groups = db.query(
         'SELECT "case", "controller", count(*), sum("status" = \'ok\'), '
         'sum("status" IN (\'diverged\', \'failed\')), sum("status" = \'no_trim\'), '

@@ -364,7 +364,7 @@ def envelope_margin(result) -> float:
     sc = result.scenario
     if result.status == "no_trim" or result.t.size == 0:
         return -1.0
-    if not result.ok:
+    if result.status != "ok":
         t_d = result.diverged_at if result.diverged_at is not None else float(result.t[-1])
         return -max((sc.t_final - t_d) / sc.t_final, 1e-3)
     x = result.states
@@ -489,7 +489,9 @@ def compute_metrics(result, sample_times=SAMPLE_TIMES, after: float = 20.0,
                "controller": getattr(result.scenario, "controller_name", None),
                "solver": {"method": result.scenario.solver.method,
                           "rtol": result.scenario.solver.rtol, **result.solver_stats},
-               "envelope_margin": envelope_margin(result)}
+               # a result without states (a user's stand-in) has no envelope to measure
+               "envelope_margin": envelope_margin(result) if hasattr(result, "states")
+               else None}
     if t.size < 2:
         return m
     for name in ("e_V", "e_h"):

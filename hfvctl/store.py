@@ -85,7 +85,10 @@ class Store:
         self.con = sqlite3.connect(self.path, isolation_level=None)
         self.con.execute("PRAGMA journal_mode=WAL")
         self.con.execute("PRAGMA synchronous=NORMAL")
-        self.con.execute("PRAGMA cache_size=-65536")  # 64 MB: sorts beyond it spill to disk
+        # 8 MB of page cache while a campaign writes: SQLite's cache fills as the file grows
+        # (≈ 0.5 KB per row, measured), so a larger one is memory that grows with n up to its
+        # cap; reports ask for more (:meth:`large_cache`)
+        self.con.execute("PRAGMA cache_size=-8192")
         with self._transaction():
             self.con.execute("CREATE TABLE IF NOT EXISTS studies (study TEXT PRIMARY KEY, "
                              "kind TEXT NOT NULL, spec TEXT NOT NULL, hfvctl_version TEXT)")
@@ -125,6 +128,11 @@ class Store:
 
     def _table_columns(self) -> set[str]:
         return {r[1] for r in self.con.execute("PRAGMA table_info(evaluations)")}
+
+    def large_cache(self) -> None:
+        """64 MB of page cache, for the sorted scans of a summary (beyond it they spill to
+        disk)."""
+        self.con.execute("PRAGMA cache_size=-65536")
 
     # -------------------------------------------------------------- studies
 
