@@ -313,6 +313,34 @@ def figure_sweep(levels: dict[str, float], summaries: dict[str, dict]):
     return fig
 
 
+def plot_convergence(ax, objective, label: str, **style) -> None:
+    """The smallest robustness found after each evaluation (a search's convergence)."""
+    rho = np.minimum.accumulate(np.asarray(objective, dtype=float))
+    ax.step(np.arange(1, rho.size + 1), rho, where="post", label=label, **style)
+
+
+def figure_worstcase(result, monte_carlo=None):
+    """Worst robustness against evaluations, beside a Monte Carlo of the same budget; the
+    robustness of each evaluation as dots. ``result``, ``monte_carlo``:
+    :class:`hfvctl.worstcase.SearchResult`."""
+    fig, ax = plt.subplots(figsize=(6.5, 4.2), constrained_layout=True)
+    n = len(result.rows)
+    ax.plot(np.arange(1, n + 1), result.objective, ".", color="C0", alpha=0.35, ms=4)
+    plot_convergence(ax, result.objective, f"search ({result.spec.optimiser})", color="C0",
+                     lw=2)
+    if monte_carlo is not None:
+        ax.plot(np.arange(1, len(monte_carlo.rows) + 1), monte_carlo.objective, ".",
+                color="C1", alpha=0.35, ms=4)
+        plot_convergence(ax, monte_carlo.objective, "Monte Carlo", color="C1", lw=2)
+    ax.axhline(0.0, color="k", lw=0.8)
+    ax.set_xlabel("evaluations")
+    ax.set_ylabel("robustness ρ (min over requirements)")
+    ax.set_title("; ".join(result.spec.requirements), fontsize=9)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    return fig
+
+
 def save_figure(fig, path: str | Path, dpi: int = 120) -> Path:
     """Save ``fig`` atomically (temporary file, then rename) and close it."""
     path = Path(path)

@@ -65,8 +65,8 @@ __all__ = ["SearchSpec", "SearchResult", "search", "margin", "OPTIMISERS", "eval
 #: then scipy's differential evolution; ``random``: Monte Carlo (the campaign's own draws
 #: of the same seed), the baseline a search must beat.
 OPTIMISERS = ("cma", "de", "random")
-#: CMA-ES initial step in the normalised box [-1, 1]^d.
-CMA_SIGMA0 = 0.3
+#: Screening designs (:attr:`SearchSpec.screen`).
+SCREENS = ("corners", "mixed", "lhs")
 _AT_BOUND = 0.999  # |z| / support at or beyond this: the field sits at a bound
 
 
@@ -104,6 +104,15 @@ class SearchSpec:
     screening: int | None = None
     """Screening evaluations before the optimiser (the nominal model first); default
     ``min(16, budget // 5)`` (at least 1)."""
+    screen: str = "corners"
+    """Screening design after the nominal: ``corners`` (random vertices of the box),
+    ``lhs`` (a Latin hypercube) or ``mixed`` (half each). Corners by measurement
+    (analysis/worstcase_choice.py)."""
+    sigma0: float = 0.5
+    """CMA-ES initial step in the normalised box [-1, 1]^d."""
+    stop_on_violation: bool = False
+    """End the search after the batch in which a violation is found (falsification: the
+    number of simulations to the first counterexample)."""
 
     def __post_init__(self) -> None:
         for name, low in (("budget", 1), ("seed", 0)):
@@ -121,6 +130,10 @@ class SearchSpec:
                              f"{OPTIMISERS}")
         if isinstance(self.dispersion, str):
             object.__setattr__(self, "dispersion", parse_dispersion(self.dispersion))
+        if self.screen not in SCREENS:
+            raise ValueError(f"unknown screen {self.screen!r}; expected one of {SCREENS}")
+        if not (isinstance(self.sigma0, (int, float)) and 0.0 < self.sigma0 <= 2.0):
+            raise ValueError(f"sigma0 must be in (0, 2], got {self.sigma0!r}")
         s = self.screening
         if s is not None and (isinstance(s, bool) or not isinstance(s, (int, np.integer))
                               or not 1 <= s <= self.budget):
@@ -159,10 +172,15 @@ class SearchSpec:
         case, or a spread of 0, does not): the dimensions searched; the others stay at 0."""
         unused = {"ideal": DEADZONE_FIELDS + BOUC_WEN_FIELDS, "deadzone": BOUC_WEN_FIELDS,
                   "hysteresis": DEADZONE_FIELDS}[self.case]
+        from hfvctl.uncertainty import _actuator_nominal
+
         out = []
         for d in self.dispersion.dispersions:
             if d.spread == 0.0 or ("." in d.field and d.field.split(".", 1)[1] in unused):
                 continue
+            if "." in d.field and d.mode == "relative" and \
+                    _actuator_nominal(*d.field.split(".", 1)) == 0.0:
+                continue  # a relative spread of a zero (Phi's k_l) leaves it zero
             out.append(d.field)
         return tuple(out)
 
@@ -177,7 +195,8 @@ class SearchSpec:
             d.pop(k)
         d.update(requirements=list(self.requirements), budget=self.budget,
                  case=self.case, controller=self.controller, optimiser=self.optimiser,
-                 screening=self.n_screening)
+                 screening=self.n_screening, screen=self.screen, sigma0=self.sigma0,
+                 stop_on_violation=self.stop_on_violation)
         return d
 
     def to_toml(self) -> str:
@@ -291,14 +310,21 @@ def _json_float(v: float) -> float | None:
 # ------------------------------------------------------------------ proposers
 
 def _screening_points(spec: SearchSpec, n: int) -> np.ndarray:
-    """The nominal model (u = 0), then Latin-hypercube points in the normalised box."""
+    """The nominal model (u = 0), then vertices of the normalised box and/or Latin-hypercube
+    points (:attr:`SearchSpec.screen`)."""
     from scipy.stats import qmc
 
     d = len(spec.active_fields())
+    rng = np.random.default_rng([spec.seed, 1])
+    rest = n - 1
+    n_corners = {"corners": rest, "lhs": 0, "mixed": (rest + 1) // 2}[spec.screen]
     pts = [np.zeros(d)]
-    if n > 1:
-        lhs = qmc.LatinHypercube(d, seed=np.random.default_rng([spec.seed, 1]))
-        pts += list(2.0 * lhs.random(n - 1) - 1.0)
+    # a requirement's worst case often sits at a bound of several fields at once (SPEC 11's
+    # "extremes"): vertices find those combinations far more often than interior points
+    pts += list(rng.choice([-1.0, 1.0], size=(n_corners, d)))
+    if rest - n_corners > 0:
+        lhs = qmc.LatinHypercube(d, seed=rng)
+        pts += list(2.0 * lhs.random(rest - n_corners) - 1.0)
     return np.array(pts).reshape(n, d)
 
 
@@ -324,6 +350,8 @@ class _Evaluator:
 
     @property
     def remaining(self) -> int:
+        if self.spec.stop_on_violation and any(r["rho"] < 0.0 for r in self.rows):
+            return 0
         return self.spec.budget - len(self.rows)
 
     def variates(self, u: np.ndarray) -> tuple[float, ...]:
@@ -390,7 +418,7 @@ def _run_cma(spec: SearchSpec, ev: _Evaluator) -> None:
     outer = np.random.get_state()
     try:
         es = cma.CMAEvolutionStrategy(
-            x0, CMA_SIGMA0, {"bounds": [-1.0, 1.0], "seed": spec.seed + 1, "verbose": -9,
+            x0, spec.sigma0, {"bounds": [-1.0, 1.0], "seed": spec.seed + 1, "verbose": -9,
                              "verb_log": 0, "verb_disp": 0, "tolfun": 0, "tolx": 0,
                              "tolfunhist": 0, "tolstagnation": 10**9})
         mine = np.random.get_state()
@@ -511,11 +539,13 @@ def margin(spec: SearchSpec, levels: Sequence[float], out: str | os.PathLike[str
            progress: Callable[[float, int, int, float | None], None] | None = None) -> dict:
     """The largest SPEC 9 level at which the search finds no violation within its budget.
 
-    One search of ``spec`` (its budget per level) at each level of ``levels``
-    (fractions, e.g. ``[0.05, 0.1, 0.2]``), in increasing order, each its own
-    study (``worstcase-L20``) in ``out``'s store. The margin is the largest
-    level below the first level with a violation (0 if the smallest already
-    fails): an estimate bounded by the budget, not a proof.
+    One search of ``spec`` (its budget per level, ending at the first violation) at each
+    level of ``levels`` (fractions, e.g. ``[0.05, 0.1, 0.2]``), in increasing order, each
+    its own study (``worstcase-L20``) in ``out``'s store, up to the first level with a
+    violation (the box of a larger level contains it). The margin is the largest level
+    searched without one (0 if the smallest already fails): an estimate bounded by the
+    budget, not a proof. Each level's entry also says which requirements any of its
+    evaluations violated.
     """
     levels = sorted(float(v) for v in levels)
     if not levels or any(not math.isfinite(v) or v < 0 for v in levels):
@@ -523,13 +553,18 @@ def margin(spec: SearchSpec, levels: Sequence[float], out: str | os.PathLike[str
     per_level, found = {}, None
     with Executor(workers, scheduler) as ex:
         for L in levels:
-            s = dataclasses.replace(spec, dispersion=spec_at_level(L))
+            s = dataclasses.replace(spec, dispersion=spec_at_level(L), stop_on_violation=True)
             res = search(s, out, study=f"worstcase-L{100 * L:g}", executor=ex,
                          progress=None if progress is None else
                          (lambda d, b, w, L=L: progress(L, d, b, w)))
-            per_level[f"{100 * L:g}%"] = res.summary()
-            if res.violated and found is None:
+            entry = res.summary()
+            entry["violated_requirements"] = [
+                r.text for k, r in enumerate(s.reqs, start=1)
+                if any(row[f"rho_{k}"] < 0.0 for row in res.rows)]
+            per_level[f"{100 * L:g}%"] = entry
+            if res.violated:
                 found = L
+                break
     passed = [L for L in levels if found is None or L < found]
     return {"margin": max(passed) if passed else 0.0, "first_violated_level": found,
             "levels": per_level, "budget_per_level": spec.budget,

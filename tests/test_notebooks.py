@@ -27,7 +27,8 @@ import pytest
 NOTEBOOK_DIR = Path(__file__).resolve().parents[1] / "notebooks"
 NOTEBOOKS = sorted(NOTEBOOK_DIR.glob("*.ipynb"))
 EXPECTED = ("01_blocks_and_interconnect.ipynb", "02_trim_and_linearize_at_cruise.ipynb",
-            "03_aatc_vs_catc.ipynb", "04_robustness.ipynb", "05_your_own_controller.ipynb")
+            "03_aatc_vs_catc.ipynb", "04_robustness.ipynb", "05_your_own_controller.ipynb",
+            "06_worst_case_search.ipynb")
 KERNEL = "python3"
 CELL_TIMEOUT = 600  # s per cell
 REL = 1e-9
