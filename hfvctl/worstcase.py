@@ -511,6 +511,8 @@ def search(spec: SearchSpec, out: str | os.PathLike[str], workers: int = 1,
                 # the campaign's own draws: the Monte Carlo a search is compared with
                 ev(None, "random", variates=[_drawn_variates(spec, i)
                                              for i in range(spec.budget)])
+            elif not spec.active_fields():  # a box of zero width: one model to run
+                ev([np.zeros(0)], "nominal")
             else:
                 ev(_screening_points(spec, spec.n_screening),
                    ["nominal"] + ["screening"] * (spec.n_screening - 1))

@@ -16,7 +16,7 @@ from hfvctl.uncertainty import sample_generator, spec_at_level
 from hfvctl.worstcase import SearchSpec, search
 
 _CLI = [sys.executable, "-m", "hfvctl.cli"]
-# 2 s runs with a requirement they can violate: |e_h(2 s)| of a 20 % sample
+# 2 s runs; the nominal model ends at e_h = -0.44 ft, so this bound fails there already
 _SMALL = dict(requirements=("abs(e_h_final) <= 0.05",), budget=10, screening=4, t_final=2.0,
               preset="robust", dispersion="20%", seed=3)
 
@@ -188,3 +188,18 @@ def test_bad_search_input_exits_2_with_one_line_and_writes_nothing(tmp_path, fla
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and words in lines[0], proc.stderr
     assert not out.exists()
+
+
+def test_margin_stops_at_the_first_level_with_a_violation(tmp_path):
+    from hfvctl.worstcase import margin
+
+    # |e_h(2 s)| <= 1 ft: the nominal model meets it (0.44 ft), a 20 % box has samples that do not
+    spec = SearchSpec(**{**_SMALL, "requirements": ("abs(e_h_final) <= 1",)})
+    res = margin(spec, [0.0, 0.2, 0.3], tmp_path / "m")
+    assert res["first_violated_level"] == 0.2 and res["margin"] == 0.0
+    assert list(res["levels"]) == ["0%", "20%"]                 # 30 % is not searched
+    assert res["levels"]["0%"]["evaluations"] == 1             # a zero-width box: one run
+    assert res["levels"]["0%"]["robustness"] > 0
+    l20 = res["levels"]["20%"]
+    assert l20["violated"] and l20["violated_requirements"] == ["abs(e_h_final) <= 1"]
+    assert l20["evaluations"] < spec.budget or l20["first_violation_after"] == spec.budget
