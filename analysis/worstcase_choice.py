@@ -44,6 +44,9 @@ CONTINUOUS = {
     "robust/catc/deadzone/L10 max|e_h|>20s<=0.5": dict(
         requirements=("max_abs_e_h_after_20s <= 0.5",), preset="robust", controller="catc",
         case="deadzone", dispersion="10%", budget=100),
+    "lqr/hysteresis/L10 |e_h(200)|<=1e-3": dict(
+        requirements=("abs(e_h_final) <= 1e-3",), preset="robust", controller="lqr",
+        case="hysteresis", dispersion="10%", budget=100),
 }
 SEEDS = (0, 1, 2, 3, 4)
 
