@@ -203,3 +203,11 @@ def test_margin_stops_at_the_first_level_with_a_violation(tmp_path):
     l20 = res["levels"]["20%"]
     assert l20["violated"] and l20["violated_requirements"] == ["abs(e_h_final) <= 1"]
     assert l20["evaluations"] < spec.budget or l20["first_violation_after"] == spec.budget
+
+
+@pytest.mark.slow
+def test_a_search_on_a_dask_local_cluster_gives_the_serial_rows(tmp_path):
+    spec = SearchSpec(**{**_SMALL, "budget": 8})
+    serial = search(spec, tmp_path / "s", workers=1)
+    dask = search(spec, tmp_path / "d", workers=2, scheduler="local")
+    assert _strip(dask.rows) == _strip(serial.rows) and dask.ran == spec.budget
