@@ -96,6 +96,9 @@ def test_seeds_differ_and_a_larger_budget_extends_the_same_sequence(tmp_path):
     b = search(SearchSpec(**{**_SMALL, "seed": 4}), tmp_path / "b")
     assert a.rows[0]["rho"] == b.rows[0]["rho"]        # both start at the nominal model
     assert [r["z.c_e"] for r in a.rows[1:]] != [r["z.c_e"] for r in b.rows[1:]]
+    # budget 14: the same screening and the same first CMA-ES generation, continued
+    longer = search(SearchSpec(**{**_SMALL, "budget": 14}), tmp_path / "c")
+    assert _strip(longer.rows[:10]) == _strip(a.rows)
 
 
 def test_stop_on_violation_ends_after_the_batch_that_found_one(tmp_path):
