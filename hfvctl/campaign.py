@@ -70,7 +70,8 @@ from hfvctl.uncertainty import (
 __all__ = ["CampaignSpec", "CampaignStore", "run_record", "execute", "run_campaign",
            "summarize", "summarize_store", "summary_table", "read_rows", "finish", "ROW_COLUMNS",
            "sample_record", "result_row",
-           "ACCURATE_E_V", "EXECUTORS", "HISTORY_RUNS", "auto_batch", "Executor"]
+           "ACCURATE_E_V", "EXECUTORS", "HISTORY_RUNS", "auto_batch", "Executor",
+           "run_keyed"]
 
 #: |e_V(t_final)| at or below this [ft/s], with no chattering, counts as accurate tracking.
 ACCURATE_E_V = 1e-3
@@ -636,11 +637,15 @@ class Executor:
                 self._cluster.close()
             self._client = self._cluster = None
 
-    def run(self, fn: Callable, spec, tasks: Iterable, on_done: Callable[[dict], None]) -> None:
-        """``fn(spec, task)`` for every task, ``on_done(record)`` as each completes."""
+    def run(self, fn: Callable, spec, tasks: Iterable, on_done: Callable[[dict], None],
+            tag: str = "") -> None:
+        """``fn(spec, task)`` for every task, ``on_done(record)`` as each completes.
+
+        ``tag`` tells apart tasks of one spec with equal indices (a study's name): it is
+        part of their Dask keys."""
         if self._client is not None:
             _execute_dask(self._client, fn, spec, tasks, on_done, self.workers, self.in_flight,
-                          self.batch)
+                          self.batch, tag)
         elif self._pool is None:
             for task in tasks:
                 on_done(fn(spec, task))
@@ -656,7 +661,51 @@ class Executor:
                 results.close()  # stops the workers if on_done or Ctrl-C ended the loop early
 
 
-def _execute_dask(client, fn, spec, tasks, on_done, workers, in_flight, batch) -> None:
+def run_keyed(executor: Executor, store, study: str, fn: Callable, spec,
+              tasks: Sequence, check: Callable[[dict, object], str | None] | None = None,
+              on_row: Callable[[dict], None] | None = None) -> tuple[list[dict], int]:
+    """The rows of ``tasks`` in order, keyed by ``spec.task_index(task)``: those the store
+    holds are read back, the others run by ``executor`` and committed one by one as they
+    arrive (what a study that proposes runs in batches, a search or a tuner, needs to
+    resume after SIGKILL without running a committed task again).
+
+    ``check(stored_row, task)`` returns why a stored row is not this task's (a message:
+    the store holds another study), or None. ``on_row(row)`` is called per row run.
+    Returns ``(rows, number run now)``.
+    """
+    keys = [int(spec.task_index(t)) for t in tasks]
+    if not keys:
+        return [], 0
+    lo, hi = min(keys), max(keys)
+    stored = {r["key"]: r for r in store.rows(study, where='"key" >= ? AND "key" <= ?',
+                                              params=(lo, hi))}
+    for key, task in zip(keys, tasks):
+        row = stored.get(key)
+        why = None if row is None or check is None else check(row, task)
+        if why is not None:
+            raise ValueError(f"the store's row {key} of {study!r} {why}: it holds a different "
+                             "study (another hfvctl version?); use another --out")
+    missing = [t for k, t in zip(keys, tasks) if k not in stored]
+    ran = 0
+
+    def on_done(record: dict) -> None:
+        nonlocal ran
+        row = record["row"]
+        store.write(study, [(record["index"], row)])
+        ran += 1
+        if on_row is not None:
+            on_row(row)
+
+    if missing:
+        executor.run(fn, spec, missing, on_done, tag=study)
+        # every row as the store gives it back (the same types on a rerun)
+        stored = {r["key"]: r for r in store.rows(study, where='"key" >= ? AND "key" <= ?',
+                                                  params=(lo, hi))}
+    return [stored[k] for k in keys], ran
+
+
+def _execute_dask(client, fn, spec, tasks, on_done, workers, in_flight, batch,
+                  tag: str = "") -> None:
     import time
 
     from dask.base import tokenize
@@ -665,7 +714,7 @@ def _execute_dask(client, fn, spec, tasks, on_done, workers, in_flight, batch) -
     # deterministic keys: a restarted client asking for a task still on the scheduler
     # attaches to it instead of running it twice
     token = tokenize(spec.to_toml() if hasattr(spec, "to_toml") else repr(spec),
-                     fn.__module__, fn.__qualname__)
+                     fn.__module__, fn.__qualname__, *([tag] if tag else []))
     index = spec.task_index if hasattr(spec, "task_index") else repr
     chunks = _chunks(tasks, batch)
     # with_results: the results are gathered in the background as tasks finish, not by

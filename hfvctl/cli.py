@@ -189,8 +189,16 @@ def cmd_preset(args) -> int:
 
 
 def cmd_stability(args) -> int:
-    from hfvctl.stability import integral_stability, local_stability, loop_margins
+    from hfvctl.stability import (
+        integral_stability,
+        local_stability,
+        loop_margins,
+        stability_report,
+    )
 
+    if args.json:
+        sys.stdout.write(_dumps(stability_report(args.preset, _params(args))))
+        return 0
     ls = local_stability(args.preset, _params(args))
     full = integral_stability(args.preset, _params(args), servo_tau=0.03)
     margins = {}
@@ -199,13 +207,6 @@ def cmd_stability(args) -> int:
             margins[loop] = loop_margins(args.preset, loop, _params(args), servo_tau=0.03)
         except ValueError:  # the paper's altitude form has no ḣ_cmd to break at
             continue
-    if args.json:
-        sys.stdout.write(_dumps({"preset": ls.preset, "stable": ls.stable,
-                                 "eigenvalues": ls.as_rows(),
-                                 "with_integrals_and_servo": {"stable": full.stable,
-                                                              "eigenvalues": full.as_rows()},
-                                 "margins": {k: m.as_dict() for k, m in margins.items()}}))
-        return 0
     print(f"Proportional part of preset '{ls.preset}' (N̂ = 0, c = 0) closed around the plant "
           "at the 7700 ft/s, 85000 ft trim:")
     for row in ls.as_rows():
@@ -781,9 +782,10 @@ def _parser() -> argparse.ArgumentParser:
         sp.add_argument("--jobs", type=int, default=jobs, help="parallel runs")
         sp.set_defaults(func=func)
 
-    from hfvctl.commands import worstcase
+    from hfvctl.commands import tune, worstcase
 
     worstcase.add_parser(sub, lambda sp, **kw: run_options(sp, own_blocks=False))
+    tune.add_parser(sub, lambda sp, **kw: run_options(sp, own_blocks=False))
     return p
 
 

@@ -341,6 +341,47 @@ def figure_worstcase(result, monte_carlo=None):
     return fig
 
 
+def plot_tune_violation(ax, history: list[dict]) -> None:
+    """Each candidate's violation (mean log(1 + max(0, −ρ)) over the models; 0: feasible)
+    and the smallest so far. ``history``: :meth:`hfvctl.tune.TuneResult.history`."""
+    v = np.array([h["violation"] for h in history])
+    k = np.arange(1, v.size + 1)
+    ax.plot(k, v, ".", color="C3", alpha=0.5, ms=4)
+    ax.step(k, np.minimum.accumulate(v), where="post", color="C3", lw=2, label="smallest")
+    ax.set_ylabel("violation")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+
+
+def plot_tune_objective(ax, history: list[dict], maximize: bool, label: str) -> None:
+    """The objective of each feasible candidate and the best so far."""
+    k = np.arange(1, len(history) + 1)
+    obj = np.array([h["objective"] if h["feasible"] else np.nan for h in history], float)
+    ax.plot(k, obj, ".", color="C0", alpha=0.5, ms=4)
+    best = np.fmax.accumulate(obj) if maximize else np.fmin.accumulate(obj)
+    ax.step(k, best, where="post", color="C0", lw=2, label="best feasible")
+    ax.set_ylabel(label, fontsize=8)
+    ax.set_xlabel("candidates")
+    ax.grid(alpha=0.3)
+    if np.isfinite(obj).any():
+        ax.legend(fontsize=8)
+    else:
+        ax.text(0.5, 0.5, "no feasible candidate", transform=ax.transAxes, ha="center")
+
+
+def figure_tune(result):
+    """Convergence of a tune (:class:`hfvctl.tune.TuneResult`): violation, then the objective
+    of the feasible candidates."""
+    fig, (a, b) = plt.subplots(2, 1, figsize=(6.5, 5.5), sharex=True, constrained_layout=True)
+    history = result.history()
+    plot_tune_violation(a, history)
+    obj = result.spec.objective_spec
+    plot_tune_objective(b, history, obj.maximize, obj.text)
+    a.set_title(f"tune of {result.spec.base.name}: {len(history)} candidates × "
+                f"{result.spec.n_models} models", fontsize=9)
+    return fig
+
+
 def save_figure(fig, path: str | Path, dpi: int = 120) -> Path:
     """Save ``fig`` atomically (temporary file, then rename) and close it."""
     path = Path(path)

@@ -43,7 +43,8 @@ from hfvctl.plant import hfv_plant
 from hfvctl.trim import _participation, central_jacobian, trim_cruise
 
 __all__ = ["LocalStability", "proportional_part", "local_stability", "integral_part",
-           "linear_loop", "integral_stability", "LoopMargins", "loop_margins"]
+           "linear_loop", "integral_stability", "LoopMargins", "loop_margins",
+           "stability_report"]
 
 
 @dataclass(frozen=True)
@@ -308,3 +309,21 @@ def loop_margins(design: str | ControllerParams = "tuned", loop: str = "delta_e"
                        (float((1 - alpha / 2) / (1 + alpha / 2)),
                         float((1 + alpha / 2) / (1 - alpha / 2)) if alpha < 2 else math.inf),
                        float(np.min(dpm)), L)
+
+
+def stability_report(preset: str | ControllerParams = "tuned",
+                     params: HFVParams | None = None, servo_tau: float = 0.03) -> dict:
+    """What ``hfvctl stability --json`` prints: the proportional part's eigenvalues, those
+    with the integral terms and a ``servo_tau`` servo, and the loop margins at δe, Φ and
+    the altitude stage (those the design has), JSON-ready."""
+    ls = local_stability(preset, params)
+    full = integral_stability(preset, params, servo_tau=servo_tau)
+    margins = {}
+    for loop in ("delta_e", "Phi", "h"):
+        try:
+            margins[loop] = loop_margins(preset, loop, params, servo_tau=servo_tau).as_dict()
+        except ValueError:  # the paper's altitude form has no ḣ_cmd to break at
+            continue
+    return {"preset": ls.preset, "stable": ls.stable, "eigenvalues": ls.as_rows(),
+            "with_integrals_and_servo": {"stable": full.stable, "eigenvalues": full.as_rows()},
+            "margins": margins}

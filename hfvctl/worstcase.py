@@ -44,7 +44,7 @@ import numpy as np
 
 from hfvctl import __version__, _toml
 from hfvctl.actuators import ACTUATOR_CASES
-from hfvctl.campaign import CampaignSpec, Executor, sample_record
+from hfvctl.campaign import CampaignSpec, Executor, run_keyed, sample_record
 from hfvctl.controllers import ControllerParams
 from hfvctl.disturbances import Disturbances
 from hfvctl.integrate import SolverSettings
@@ -236,6 +236,7 @@ def evaluate(spec: SearchSpec, task: tuple[int, tuple[float, ...], str]) -> dict
     row["rho"] = min(rhos)
     row.update({f"rho_{k}": v for k, v in enumerate(rhos, start=1)})
     record["history"] = {}
+    record["index"] = index
     return record
 
 
@@ -370,36 +371,25 @@ class _Evaluator:
         phases = [phase] * len(zs) if isinstance(phase, str) else list(phase)[:len(zs)]
         start = len(self.rows)
         tasks = [(start + k, z, ph) for k, (z, ph) in enumerate(zip(zs, phases))]
-        stored = self._stored(start, len(tasks))
-        for index, z, ph in tasks:
-            row = stored.get(index)
-            if row is not None and (self._z(row) != z or row["phase"] != ph):
-                raise ValueError(f"the store's evaluation {index} has other variates than this "
-                                 "search proposes: it holds a different search (another "
-                                 "hfvctl version?); use another --out")
-        missing = [t for t in tasks if t[0] not in stored]
 
-        def on_done(record: dict) -> None:
-            row = record["row"]
-            self.store.write(self.study, [(row["run"], row)])  # committed as it arrives
-            self.ran += 1
+        def check(row: dict, task) -> str | None:
+            _, z, ph = task
+            return None if self._z(row) == z and row["phase"] == ph else \
+                "has other variates than this search proposes"
+
+        def on_row(row: dict) -> None:
             if self.progress is not None:
-                self.progress(start + len(stored) + self.ran - ran_before, self.spec.budget,
-                              None)
+                self.progress(len(self.rows) + counted[0], self.spec.budget, None)
+            counted[0] += 1
 
-        ran_before = self.ran
-        if missing:
-            self.executor.run(evaluate, self.spec, missing, on_done)
-            stored = self._stored(start, len(tasks))  # every row as the store gives it back
-        rows = [stored[i] for i, _, _ in tasks]
+        counted = [1]
+        rows, ran = run_keyed(self.executor, self.store, self.study, evaluate, self.spec,
+                              tasks, check, on_row)
+        self.ran += ran
         self.rows += rows
         if self.progress is not None:
             self.progress(len(self.rows), self.spec.budget, min(r["rho"] for r in self.rows))
         return [r["rho"] for r in rows]
-
-    def _stored(self, start: int, n: int) -> dict[int, dict]:
-        return {r["key"]: r for r in self.store.rows(
-            self.study, where='"key" >= ? AND "key" < ?', params=(start, start + n))}
 
     def _z(self, row: dict) -> tuple[float, ...]:
         return tuple(row[f"z.{d.field}"] for d in self.spec.dispersion.dispersions)

@@ -1,0 +1,172 @@
+"""``hfvctl tune``: tune a preset's fields against requirements over a model set
+(:mod:`hfvctl.tune`), validated on held-out samples."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+__all__ = ["add_parser", "cmd_tune"]
+
+
+def add_parser(sub, run_options) -> None:
+    """Register ``tune`` on the subparsers ``sub`` (``run_options``: the shared flags)."""
+    from hfvctl.actuators import ACTUATOR_CASES
+
+    sp = sub.add_parser("tune", help="tune a preset against requirements over many models")
+    run_options(sp)
+    sp.add_argument("--tunables", required=True, metavar="FILE",
+                    help="TOML of ranges over preset fields, e.g. h.k = [0.05, 2.0, \"log\"], "
+                         "V.ki = [0, 40]")
+    sp.add_argument("--require", action="append", metavar="REQUIREMENT",
+                    help="a hard requirement on every model (as `hfvctl worstcase "
+                         "--require`); repeat; default: 'envelope' and 'no chattering'")
+    sp.add_argument("--objective", default="p95(max_abs_e_h_after_20s)",
+                    help="soft objective over the models: '[minimize|maximize] AGG(METRIC)', "
+                         "AGG mean|median|max|min|pNN, METRIC a runs.csv column, abs(COLUMN) "
+                         "or rho (a model's smallest hard robustness)")
+    sp.add_argument("--models", type=int, default=16,
+                    help="dispersed samples in the model set, beside the nominal")
+    sp.add_argument("--dispersion", default="20%", metavar="LEVEL|FILE",
+                    help="SPEC 9 groups at a level ('20%%') or a TOML file")
+    sp.add_argument("--seed", type=int, default=0,
+                    help="seed of the samples (run i of `hfvctl campaign --seed`), their noise "
+                         "and the optimiser")
+    sp.add_argument("--worst", action="append", metavar="worstcase.json",
+                    help="add a worst-case search's worst sample to the model set; repeat")
+    sp.add_argument("--case", choices=list(ACTUATOR_CASES), default="hysteresis")
+    sp.add_argument("--controller", choices=["aatc", "catc"], default="aatc")
+    sp.add_argument("--disturbance", metavar="FILE",
+                    help="disturbance profiles (TOML) applied to every model")
+    sp.add_argument("--design-model", choices=["nominal", "truth"], default="nominal")
+    sp.add_argument("--budget", type=int, default=60,
+                    help="candidates (the preset first, then CMA-ES); each runs every model")
+    sp.add_argument("--sigma0", type=float, default=0.2,
+                    help="CMA-ES initial step in the unit box of the tunables")
+    sp.add_argument("--popsize", type=int, default=None,
+                    help="candidates per CMA-ES generation (default 4 + 3 ln d)")
+    sp.add_argument("--validate", type=int, default=200, metavar="N",
+                    help="held-out samples (another seed) the result is validated on; 0: none")
+    sp.add_argument("--validation-seed", type=int, default=None,
+                    help="their seed (default --seed + 1)")
+    sp.add_argument("--compare", action="append", metavar="NAME|FILE.toml", default=[],
+                    help="another preset scored on the same models; repeat")
+    sp.add_argument("--workers", type=int, default=None,
+                    help="worker processes (default min(2, CPUs); 1: serial)")
+    sp.add_argument("--scheduler", metavar="ADDRESS|FILE|local",
+                    help="run on Dask: 'local' starts a LocalCluster on 127.0.0.1")
+    sp.set_defaults(func=cmd_tune)
+
+
+def _spec(args):
+    from hfvctl.cli import _disturbances, _solver
+    from hfvctl.tune import TuneSpec, load_tunables, worst_variates
+    from hfvctl.uncertainty import parse_dispersion
+
+    dispersion = parse_dispersion(args.dispersion)
+    return TuneSpec(tunables=load_tunables(args.tunables), preset=args.preset,
+                    controller=args.controller, case=args.case,
+                    requirements=tuple(args.require or ("envelope", "no chattering")),
+                    objective=args.objective, models=args.models, dispersion=dispersion,
+                    seed=args.seed, worst=tuple(worst_variates(p, dispersion)
+                                                for p in args.worst or ()),
+                    disturbances=_disturbances(args), t_final=args.t_final,
+                    sample_rate=args.sample_rate, solver=_solver(args),
+                    design_model=args.design_model, budget=args.budget, sigma0=args.sigma0,
+                    popsize=args.popsize)
+
+
+class _Progress:
+    def __init__(self) -> None:
+        self.best = None
+
+    def __call__(self, done: int, budget: int, s) -> None:
+        if self.best is None or s.cost < self.best.cost:
+            self.best = s
+        b = self.best
+        what = (f"feasible, objective {b.objective:.4g}" if b.feasible else
+                f"{b.n_meeting}/{b.n} models meet, violation {b.violation:.3g}")
+        print(f"  tune: {done}/{budget} candidates; best so far: {what}", flush=True)
+
+
+def cmd_tune(args) -> int:
+    import csv
+    import io
+    import json
+    import os
+
+    from hfvctl._io import atomic_write_text
+    from hfvctl.cli import EXIT_INTERRUPTED, _preset, _write_json
+    from hfvctl.controllers import preset_to_toml
+    from hfvctl.stability import stability_report
+    from hfvctl.tune import before_after_table, summary, tune
+
+    for flag, v, low in (("--budget", args.budget, 1), ("--models", args.models, 0),
+                         ("--validate", args.validate, 0)):
+        if v < low:
+            raise ValueError(f"{flag} must be >= {low}, got {v}")
+    if args.workers is not None and args.workers < 1:
+        raise ValueError(f"--workers must be >= 1, got {args.workers}")
+    if args.scheduler not in (None, "local") and args.workers is not None:
+        raise ValueError("--workers sizes a local process pool or LocalCluster; with --scheduler "
+                         f"{args.scheduler} the cluster's own workers run the tasks")
+    if args.scheduler is not None:
+        from hfvctl.campaign import _require_dask
+
+        _require_dask()
+    spec = _spec(args)  # everything validated before anything runs or is written
+    compare = [_preset(c) for c in args.compare]
+    if args.validate and (args.validation_seed if args.validation_seed is not None
+                          else args.seed + 1) == args.seed:
+        raise ValueError(f"--validation-seed must differ from --seed {args.seed}")
+    workers = args.workers or max(1, min(2, os.cpu_count() or 1))
+    out = Path(args.out)
+    print(f"tune: {len(spec.tunables)} fields of '{spec.base.name}', {spec.budget} candidates × "
+          f"{spec.n_models} models, then {args.validate} held-out samples", flush=True)
+    try:
+        res = tune(spec, out, workers, args.scheduler, validation=args.validate,
+                   validation_seed=args.validation_seed, compare=compare, progress=_Progress())
+    except KeyboardInterrupt:
+        print(f"interrupted: the model runs so far are kept in {out}; run the same command "
+              "again to resume", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    written = []
+    preset_path = out / "tuned_preset.toml"
+    atomic_write_text(preset_path, preset_to_toml(res.best))
+    written.append(preset_path)
+    s = summary(res)
+    try:
+        s["stability"] = stability_report(res.best)
+    except ValueError as exc:  # no trim for the linearisation: say so, do not fail the tune
+        s["stability"] = {"error": str(exc)}
+    s["stability_command"] = f"hfvctl stability --preset {preset_path}"
+    written.append(_write_json(out / "tune.json", s))
+    buf = io.StringIO()
+    history = res.history()
+    w = csv.DictWriter(buf, fieldnames=list(history[0]), lineterminator="\n")
+    w.writeheader()
+    w.writerows(history)
+    atomic_write_text(out / "evaluations.csv", buf.getvalue())
+    written.append(out / "evaluations.csv")
+    table = before_after_table(res)
+    atomic_write_text(out / "table.txt", table + "\n")
+    written.append(out / "table.txt")
+    if not args.no_figures:
+        from hfvctl.figures import figure_tune, save_figure
+
+        written.append(save_figure(figure_tune(res), out / "convergence.png"))
+    best = res.scores[res.best_index]
+    print(f"tuned: candidate {res.best_index} of {len(res.designs)} "
+          f"({'feasible' if best.feasible else 'NOT feasible'}: {best.n_meeting}/{best.n} "
+          f"models meet every hard requirement; objective {best.objective:.4g})")
+    print("  " + json.dumps({k: round(v, 6) for k, v in res.values().items()}))
+    print(table)
+    st = s["stability"]
+    if "error" not in st:
+        full = st["with_integrals_and_servo"]
+        disks = ", ".join(f"{k} {m['disk_margin']:.2f}" for k, m in st["margins"].items())
+        print(f"linear part at trim: {'stable' if full['stable'] else 'UNSTABLE'}; disk "
+              f"margins {disks} ({s['stability_command']})")
+    for p in written:
+        print(f"wrote {p}")
+    return 0
