@@ -76,7 +76,7 @@ from hfvctl.uncertainty import (
 
 __all__ = ["Tunable", "parse_tunables", "load_tunables", "tunables_to_toml", "TuneSpec",
            "Objective", "parse_objective", "TuneResult", "tune", "validate", "evaluate_model",
-           "worst_variates", "INFEASIBLE", "UNFINISHED", "model_violation"]
+           "worst_variates", "INFEASIBLE", "UNFINISHED", "model_violation", "OPTIMISERS"]
 
 #: Cost offset of a candidate that misses a hard requirement on some model: above any
 #: feasible objective (the objectives are errors in ft, ft/s or robustness, far below).
@@ -84,6 +84,8 @@ INFEASIBLE = 1e9
 #: Violation of a model whose run did not reach its horizon, beyond its envelope shortfall:
 #: more than log(1 + v) of any finished run (v < 1e40), so finishing comes first.
 UNFINISHED = 100.0
+#: Optimisers of :attr:`TuneSpec.optimiser`.
+OPTIMISERS = ("cma", "random")
 _SCALES = ("lin", "log")
 _STAGE_NUMERIC = ("k", "varsigma", "r", "c", "error_scale", "iota_floor", "Nhat0", "ki")
 _TOP_NUMERIC = ("iota_num", "iota_offset", "iota0")
@@ -312,6 +314,9 @@ class TuneSpec:
     """CMA-ES initial step in the unit box of the tunables, in (0, 1]."""
     popsize: int | None = None
     """Candidates per CMA-ES generation (default pycma's 4 + 3 ln d)."""
+    optimiser: str = "cma"
+    """``cma`` (CMA-ES, the default, chosen by measurement: analysis/tune_choice.py) or
+    ``random`` (uniform draws in the unit box, in batches of the same size: the baseline)."""
 
     def __post_init__(self) -> None:
         for name, low in (("models", 0), ("seed", 0), ("budget", 1)):
@@ -339,6 +344,9 @@ class TuneSpec:
             object.__setattr__(self, "dispersion", parse_dispersion(self.dispersion))
         if not (isinstance(self.sigma0, (int, float)) and 0.0 < self.sigma0 <= 1.0):
             raise ValueError(f"sigma0 must be in (0, 1], got {self.sigma0!r}")
+        if self.optimiser not in OPTIMISERS:
+            raise ValueError(f"unknown optimiser {self.optimiser!r}; expected one of "
+                             f"{OPTIMISERS}")
         p = self.popsize
         if p is not None and (isinstance(p, bool) or not isinstance(p, (int, np.integer))
                               or p < 2):
@@ -424,7 +432,7 @@ class TuneSpec:
                  controller=self.controller, case=self.case,
                  requirements=list(self.requirements), objective=self.objective,
                  models=self.models, worst=[list(z) for z in self.worst], budget=self.budget,
-                 sigma0=self.sigma0, popsize=self.popsize or 0)
+                 sigma0=self.sigma0, popsize=self.popsize or 0, optimiser=self.optimiser)
         d["preset"] = preset_to_dict(self.base)
         return d
 
@@ -683,6 +691,16 @@ def _run_cma(spec: TuneSpec, cand: _Candidates) -> None:
         es.tell(pop, costs)
 
 
+def _popsize(spec: TuneSpec) -> int:
+    return spec.popsize or 4 + int(3 * math.log(len(spec.tunables)))  # pycma's default
+
+
+def _run_random(spec: TuneSpec, cand: _Candidates) -> None:
+    rng = np.random.default_rng([spec.seed, 2])
+    while cand.remaining > 0:
+        cand(list(rng.random((_popsize(spec), len(spec.tunables)))))
+
+
 def _run_scalar(spec: TuneSpec, cand: _Candidates) -> None:
     from scipy.optimize import minimize_scalar
 
@@ -744,7 +762,7 @@ def tune(spec: TuneSpec, out: str | os.PathLike[str], workers: int = 1,
             cand = _Candidates(spec, store, "tune", executor, progress)
             cand([], designs=[spec.base])  # the base design: the "before" of every table
             if cand.remaining > 0:
-                _run_cma(spec, cand)
+                (_run_cma if spec.optimiser == "cma" else _run_random)(spec, cand)
             result = TuneResult(spec, cand.designs, cand.scores, cand.ran)
             others = [(_label(c), get_preset(c, "aatc")) for c in compare]
             others = [(label, d) for label, d in others if d != spec.base]  # "before" already

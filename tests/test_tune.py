@@ -331,3 +331,43 @@ def test_bad_tune_input_exits_2_with_one_line_and_writes_nothing(tmp_path, tunab
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and words in lines[-1], proc.stderr
     assert not out.exists()
+
+
+def test_worst_samples_join_the_model_set_in_dispersion_order(tmp_path):
+    from hfvctl.tune import worst_variates
+    from hfvctl.uncertainty import spec_at_level
+
+    disp = spec_at_level(0.2)
+    fields = [d.field for d in disp.dispersions]
+    path = tmp_path / "worstcase.json"
+    path.write_text(json.dumps({"variates": {fields[2]: 0.7, fields[0]: -1.0}}))
+    z = worst_variates(path, disp)
+    assert z[0] == -1.0 and z[2] == 0.7 and sum(v != 0 for v in z) == 2
+    spec = TuneSpec(**{**_SMALL, "worst": (z,)})
+    kinds = [(run, kind) for run, kind, _ in spec.model_set()]
+    assert kinds == [(2, "nominal"), (0, "sample"), (1, "sample"), (3, "worst")]
+    assert spec.model_set()[-1][2] == z and spec.n_models == 4
+    path.write_text(json.dumps({"variates": {"nosuch": 1.0}}))
+    with pytest.raises(ValueError, match="nosuch"):
+        worst_variates(path, disp)
+    with pytest.raises(ValueError, match="finite variates"):
+        TuneSpec(**{**_SMALL, "worst": ((0.0, 1.0),)})
+
+
+@pytest.mark.slow
+def test_a_tune_on_a_dask_local_cluster_gives_the_serial_rows(tmp_path):
+    spec = TuneSpec(**{**_SMALL, "budget": 4})
+    serial = tune(spec, tmp_path / "s", workers=1)
+    dask = tune(spec, tmp_path / "d", workers=2, scheduler="local")
+    assert _rows(tmp_path / "d") == _rows(tmp_path / "s")
+    assert dask.ran == spec.budget * spec.n_models and dask.best == serial.best
+
+
+def test_the_random_baseline_draws_the_unit_box_from_its_own_seeded_generator(tmp_path):
+    spec = TuneSpec(**{**_SMALL, "budget": 5, "optimiser": "random"})
+    res = tune(spec, tmp_path / "r")
+    u = np.random.default_rng([spec.seed, 2]).random((3, 2))   # popsize 3, 2 tunables
+    for design, ui in zip(res.designs[1:], u):
+        assert design.h.k == pytest.approx(0.2 * 5.0 ** ui[0], rel=1e-13)   # log [0.2, 1]
+        assert design.gamma.ki == pytest.approx(20.0 * ui[1], rel=1e-13)
+    assert len(res.designs) == 5 and res.designs[0] == spec.base

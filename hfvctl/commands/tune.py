@@ -45,6 +45,9 @@ def add_parser(sub, run_options) -> None:
                     help="CMA-ES initial step in the unit box of the tunables")
     sp.add_argument("--popsize", type=int, default=None,
                     help="candidates per CMA-ES generation (default 4 + 3 ln d)")
+    sp.add_argument("--optimiser", choices=["cma", "random"], default="cma",
+                    help="CMA-ES (default, chosen by measurement) or uniform random draws "
+                         "(the baseline)")
     sp.add_argument("--validate", type=int, default=200, metavar="N",
                     help="held-out samples (another seed) the result is validated on; 0: none")
     sp.add_argument("--validation-seed", type=int, default=None,
@@ -73,7 +76,7 @@ def _spec(args):
                     disturbances=_disturbances(args), t_final=args.t_final,
                     sample_rate=args.sample_rate, solver=_solver(args),
                     design_model=args.design_model, budget=args.budget, sigma0=args.sigma0,
-                    popsize=args.popsize)
+                    popsize=args.popsize, optimiser=args.optimiser)
 
 
 class _Progress:
