@@ -262,6 +262,15 @@ def test_the_tuned_preset_file_reruns_through_simulate_to_the_stored_numbers(tmp
     m = json.loads((tmp_path / "sim" / "metrics.json").read_text())
     assert m["e_h"]["final"] == pytest.approx(nominal["e_h_final"], rel=1e-9)
     assert m["e_V"]["final"] == pytest.approx(nominal["e_V_final"], rel=1e-9)
+    # the scenario file simulate wrote holds the preset's contents: it reruns alone
+    (out / "tuned_preset.toml").unlink()
+    again = subprocess.run(_CLI + ["simulate", "--scenario", str(tmp_path / "sim" /
+                                                                 "scenario.toml"),
+                                   "--no-figures", "--out", str(tmp_path / "sim2")],
+                           capture_output=True, text=True, timeout=300)
+    assert again.returncode == 0, again.stderr
+    m2 = json.loads((tmp_path / "sim2" / "metrics.json").read_text())
+    assert m2["e_h"]["final"] == m["e_h"]["final"] and m2["e_V"]["final"] == m["e_V"]["final"]
     for p in ("convergence.png", "evaluations.csv", "table.txt"):
         assert (out / p).exists(), p
     assert summary["stability"]["with_integrals_and_servo"]["stable"] in (True, False)
