@@ -23,6 +23,17 @@
     nice -n 10 python analysis/bench_campaign_scale.py store --rows 1000000
     nice -n 10 python analysis/bench_campaign_scale.py overhead --tasks 20000
 
+``memory``
+    the client's RSS through a campaign whose workers return a copy of one real
+    record and do no work (``run_campaign`` on Dask, the store, the commits:
+    everything but the runs), sampled every 5 s, in a fresh process per
+    variant, alternating: ``before`` (the scheduler inside the client process,
+    Dask's ``LocalCluster``, and an 8 MB SQLite page cache) and ``after`` (a
+    ``SubprocessCluster`` and a 1 MB cache, what ``--scheduler local`` does
+    now); then the store's rows/s with each cache size, alternating.
+
+    nice -n 10 python analysis/bench_campaign_scale.py memory --tasks 20000
+
 ``overhead``
     records per second through ``execute`` on a LocalCluster of 2 workers
     with tasks that return a record of a real one's size and do no work: the
@@ -272,6 +283,119 @@ def overhead(args) -> dict:
     return report
 
 
+_MEMORY_CHILD = r"""
+import json, sys, threading, time
+import hfvctl.campaign as C
+import hfvctl.store as S
+
+variant, n, out = sys.argv[1], int(sys.argv[2]), sys.argv[3]
+spec = C.CampaignSpec(n=n, seed=0, controllers=("aatc",), t_final=0.5)
+template = C.run_record(spec, (0, "hysteresis", "aatc"))
+if variant == "before":
+    from distributed import LocalCluster
+
+    C._local_cluster = lambda w: LocalCluster(n_workers=w, threads_per_worker=1,
+                                              processes=True, host="127.0.0.1",
+                                              dashboard_address=None)
+    init = S.Store.__init__
+
+    def eight_mb(self, *a, **k):
+        init(self, *a, **k)
+        self.con.execute("PRAGMA cache_size=-8192")
+    S.Store.__init__ = eight_mb
+
+
+def fake(spec, task, template=template):
+    row = dict(template["row"], run=task[0])
+    return {"key": C._task_key(task), "row": row, "history": template["history"],
+            "message": ""}
+
+
+C.run_record = fake
+samples, t0, done = [], time.monotonic(), [0]
+
+
+def rss():
+    with open("/proc/self/status") as f:
+        return next(int(x.split()[1]) / 1024 for x in f if x.startswith("VmRSS"))
+
+
+def progress(count, total, record):
+    done[0] = count
+
+
+stop = threading.Event()
+
+
+def watch():
+    while not stop.wait(5.0):
+        samples.append((round(time.monotonic() - t0, 1), done[0], round(rss(), 1)))
+
+
+threading.Thread(target=watch, daemon=True).start()
+C.run_campaign(spec, out, workers=2, scheduler="local", progress=progress)
+stop.set()
+print(json.dumps({"samples": samples, "wall_s": time.monotonic() - t0}))
+"""
+
+
+def memory(args) -> dict:
+    import statistics
+
+    report: dict = {"tasks": args.tasks, "runs": []}
+    for variant in ("before", "after", "before", "after"):
+        with tempfile.TemporaryDirectory() as tmp:
+            r = subprocess.run([sys.executable, "-c", _MEMORY_CHILD, variant, str(args.tasks),
+                                tmp], capture_output=True, text=True, check=True)
+        got = json.loads(r.stdout.splitlines()[-1])
+        # the run phase: from the first minute to the last sample before the final pass
+        # (csv, parquet, summary), found as the last sample with fewer than n records
+        run = [s for s in got["samples"] if s[1] < args.tasks]
+        after = [s for s in run if s[0] >= 60.0] or run[-1:]
+        first, last = after[0], run[-1]
+        growth = (last[2] - first[2]) * 1024 / max(1, last[1] - first[1])
+        entry = {"variant": variant, "rss_mb_at_60s": first[2], "rss_mb_end_of_runs": last[2],
+                 "records_between": last[1] - first[1], "kb_per_record_after_60s": growth,
+                 "peak_rss_mb": max(s[2] for s in got["samples"]), "wall_s": got["wall_s"],
+                 "samples": got["samples"][::max(1, len(got["samples"]) // 20)]}
+        report["runs"].append(entry)
+        print({k: v for k, v in entry.items() if k != "samples"}, flush=True)
+    for v in ("before", "after"):
+        report[f"median_kb_per_record_{v}"] = statistics.median(
+            e["kb_per_record_after_60s"] for e in report["runs"] if e["variant"] == v)
+    report["store_rows_per_s"] = _cache_rates()
+    return report
+
+
+def _cache_rates(rows: int = 40000, repeats: int = 3) -> dict:
+    """Rows per second into a fresh store in batches of COMMIT_EVERY[0], the page cache
+    1 MB or 8 MB, alternating (medians)."""
+    import statistics
+
+    from hfvctl.campaign import COMMIT_EVERY, CampaignSpec
+    from hfvctl.store import Store
+
+    spec = CampaignSpec(n=rows, controllers=("aatc",), t_final=0.5)
+    cols = spec.columns()
+    row = {c: 0.5 for c in cols}
+    row.update(case="hysteresis", controller="aatc", status="ok", chattering=False,
+               chattering_reason="none", diverged_at=None)
+    rates: dict[str, list[float]] = {"1MB": [], "8MB": []}
+    for _ in range(repeats):
+        for label, kib in (("1MB", 1024), ("8MB", 8192)):
+            with tempfile.TemporaryDirectory() as tmp:
+                st = Store(Path(tmp) / "s.sqlite")
+                st.con.execute(f"PRAGMA cache_size=-{kib}")
+                st.open_study("c", "campaign", "x", cols)
+                t0 = time.perf_counter()
+                for k in range(0, rows, COMMIT_EVERY[0]):
+                    st.write("c", [(i, dict(row, run=i)) for i in
+                                   range(k, min(rows, k + COMMIT_EVERY[0]))])
+                rates[label].append(rows / (time.perf_counter() - t0))
+                st.close()
+    return {k: {"median": statistics.median(v), "all": v} for k, v in rates.items()}
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     sub = ap.add_subparsers(dest="what", required=True)
@@ -285,11 +409,15 @@ def main(argv=None) -> int:
     sp.add_argument("--dir", default=None, help="keep (or reuse) the synthetic store here")
     sp = sub.add_parser("overhead")
     sp.add_argument("--tasks", type=int, default=20000)
+    sp = sub.add_parser("memory")
+    sp.add_argument("--tasks", type=int, default=20000)
     args = ap.parse_args(argv)
     if args.what == "first-line":
         _save("bench_campaign_first_line", first_line(args))
     elif args.what == "scale":
         _save(f"bench_campaign_scale_n{args.n}", scale(args))
+    elif args.what == "memory":
+        _save("bench_campaign_memory", memory(args))
     elif args.what == "overhead":
         _save("bench_campaign_overhead", overhead(args))
     else:

@@ -519,10 +519,14 @@ def _require_dask() -> None:
 
 
 def _local_cluster(workers: int):
-    from distributed import LocalCluster
+    """A scheduler and ``workers`` single-threaded workers on 127.0.0.1, each in its own
+    process. Not ``LocalCluster``: its scheduler runs inside the client process, and a
+    scheduler keeps a little per submitted task (Dask's span metadata, one entry per
+    ``submit``; measured 0.3 KB per task), so the client would grow with n."""
+    from distributed.deploy.subprocess import SubprocessCluster
 
-    return LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                        host="127.0.0.1", dashboard_address=None)
+    return SubprocessCluster(host="127.0.0.1", dashboard_address=None, n_workers=workers,
+                             threads_per_worker=1)
 
 
 def _dask_client(scheduler: str, workers: int):

@@ -85,10 +85,11 @@ class Store:
         self.con = sqlite3.connect(self.path, isolation_level=None)
         self.con.execute("PRAGMA journal_mode=WAL")
         self.con.execute("PRAGMA synchronous=NORMAL")
-        # 8 MB of page cache while a campaign writes: SQLite's cache fills as the file grows
-        # (≈ 0.5 KB per row, measured), so a larger one is memory that grows with n up to its
-        # cap; reports ask for more (:meth:`large_cache`)
-        self.con.execute("PRAGMA cache_size=-8192")
+        # 1 MB of page cache while a campaign writes: the cache fills as the file grows
+        # (≈ 0.5 KB per row), so it is memory that grows with n up to its cap (8 MB took
+        # ≈ 16 000 rows to fill, the client's RSS rising all that time); appends in key
+        # order need few pages. Reports ask for more (:meth:`large_cache`)
+        self.con.execute("PRAGMA cache_size=-1024")
         with self._transaction():
             self.con.execute("CREATE TABLE IF NOT EXISTS studies (study TEXT PRIMARY KEY, "
                              "kind TEXT NOT NULL, spec TEXT NOT NULL, hfvctl_version TEXT)")
