@@ -10,7 +10,8 @@
     robustness; held out: 200 samples of another seed at L = 20 % and at L = 30 %, beside
     `robust` on the same samples.
 (b) from `robust`, under the SPEC 9 disturbances at L = 10 %: minimise p95 of max |e_h|
-    after 20 s over 16 samples + nominal (envelope, no chattering hard); held out 200.
+    after 20 s over 16 samples + nominal (envelope and no elevator jumps, command and
+    surface, hard); held out 200.
 (c) the faithful AATC (decaying iota, no k_i, no iota floors) from `tuned`, L = 10 %:
     burst-free (no chattering, envelope) hard, objective p95 |e_V(200)|; held out 200.
 
@@ -49,14 +50,16 @@ PARTS = {
     "a": dict(tunables=STAGE_GAINS, preset="tuned", requirements=TARGETS,
               objective="maximize min(rho)", dispersion="20%", extra_levels=(0.3,),
               compare=("robust",)),
+    # "no chattering" flags every model under the SPEC 9 noise (Φ's total variation
+    # 0.020-0.025 /s > 0.02 /s), whatever the gains: the issue's "no elevator jumps" instead
     "b": dict(tunables=STAGE_GAINS, preset="robust",
-              requirements=("envelope", "no chattering"),
+              requirements=("envelope", "delta_e_cmd.jumps <= 0.5", "delta_e.jumps <= 0.5"),
               objective="p95(max_abs_e_h_after_20s)", dispersion="10%",
               disturbances=HERE / "disturbances_spec9.toml", compare=()),
     "c": dict(tunables={**PROPORTIONAL, "iota_num": [0.1, 10.0, "log"],
                         "iota_offset": [0.01, 10.0, "log"]},
               preset="tuned", requirements=("envelope", "no chattering"),
-              objective="p95(abs(e_V_final))", dispersion="10%", compare=("tuned_floor",)),
+              objective="p95(abs(e_V_final))", dispersion="10%", compare=()),
 }
 
 

@@ -19,7 +19,7 @@ store (:class:`CampaignStore`)
     campaign loses at most the batch in flight, and the same command resumes
     it. ``DIR/campaign.toml`` is a readable copy of the spec.
 executor (:func:`execute`)
-    serial, a local process pool, or Dask distributed (``LocalCluster`` on
+    serial, a local process pool, or Dask distributed (a local Dask cluster on
     127.0.0.1, or a running scheduler by address or scheduler file). Tasks
     are generated lazily and a bounded number is in flight (a few per
     worker, topped up as results arrive), so memory and scheduler load do
@@ -583,7 +583,7 @@ def execute(fn: Callable, spec: CampaignSpec, tasks: Iterable, on_done: Callable
 
     Serial for ``workers == 1`` and no scheduler; a process pool for
     ``workers > 1``; Dask distributed when ``scheduler`` is ``"local"`` (a
-    ``LocalCluster`` of ``workers`` processes on 127.0.0.1) or the address or
+    local Dask cluster of ``workers`` processes on 127.0.0.1) or the address or
     scheduler file of a running scheduler.
 
     ``tasks`` is consumed lazily: at most ``in_flight`` submissions (default
@@ -603,7 +603,7 @@ class Executor:
     client are kept across :meth:`run` calls: a search submits one batch per optimiser
     step and pays the start-up (and each worker's compiled loops) once.
 
-    A context manager; the pool, the client and a ``LocalCluster`` it started are
+    A context manager; the pool, the client and a local cluster it started are
     closed on exit.
     """
 

@@ -578,7 +578,7 @@ def cmd_campaign(args) -> int:
     if args.workers is not None and args.workers < 1:
         raise ValueError(f"--workers must be >= 1, got {args.workers}")
     if args.scheduler not in (None, "local") and args.workers is not None:
-        raise ValueError("--workers sizes a local process pool or LocalCluster; with --scheduler "
+        raise ValueError("--workers sizes a local process pool or local Dask cluster; with --scheduler "
                          f"{args.scheduler} the cluster's own workers run the tasks")
     if args.batch is not None and args.batch < 1:
         raise ValueError(f"--batch must be >= 1, got {args.batch}")
@@ -602,7 +602,7 @@ def cmd_campaign(args) -> int:
     for name, spec in specs.items():
         what = ("serial" if workers == 1 and args.scheduler is None else
                 f"starting {workers} worker processes" if args.scheduler is None else
-                f"starting a LocalCluster of {workers} workers" if args.scheduler == "local"
+                f"starting a local Dask cluster of {workers} workers" if args.scheduler == "local"
                 else f"connecting to {args.scheduler}")
         progress = _CampaignProgress(name or "campaign", what)
         try:
@@ -764,10 +764,10 @@ def _parser() -> argparse.ArgumentParser:
     sp.add_argument("--disturbance", metavar="FILE", help="disturbance profiles (TOML)")
     sp.add_argument("--design-model", choices=["nominal", "truth"], default="nominal")
     sp.add_argument("--workers", type=int, default=None,
-                    help="worker processes of the local pool or LocalCluster (default "
+                    help="worker processes of the local pool or local Dask cluster (default "
                          "min(2, CPUs); 1: serial)")
     sp.add_argument("--scheduler", metavar="ADDRESS|FILE|local",
-                    help="run on Dask: 'local' starts a LocalCluster on 127.0.0.1")
+                    help="run on Dask: 'local' starts a scheduler and workers on 127.0.0.1")
     sp.add_argument("--batch", type=int, default=None,
                     help="tasks per submission to a worker (default: 1, or enough for at "
                          "most 10 000 submissions)")

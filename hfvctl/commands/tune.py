@@ -57,7 +57,7 @@ def add_parser(sub, run_options) -> None:
     sp.add_argument("--workers", type=int, default=None,
                     help="worker processes (default min(2, CPUs); 1: serial)")
     sp.add_argument("--scheduler", metavar="ADDRESS|FILE|local",
-                    help="run on Dask: 'local' starts a LocalCluster on 127.0.0.1")
+                    help="run on Dask: 'local' starts a scheduler and workers on 127.0.0.1")
     sp.set_defaults(func=cmd_tune)
 
 
@@ -111,7 +111,7 @@ def cmd_tune(args) -> int:
     if args.workers is not None and args.workers < 1:
         raise ValueError(f"--workers must be >= 1, got {args.workers}")
     if args.scheduler not in (None, "local") and args.workers is not None:
-        raise ValueError("--workers sizes a local process pool or LocalCluster; with --scheduler "
+        raise ValueError("--workers sizes a local process pool or local Dask cluster; with --scheduler "
                          f"{args.scheduler} the cluster's own workers run the tasks")
     if args.scheduler is not None:
         from hfvctl.campaign import _require_dask
