@@ -575,18 +575,11 @@ def cmd_campaign(args) -> int:
     if args.backend not in ("compiled", "fast"):
         raise ValueError("campaign runs on the compiled backend; --backend interconnect is "
                          "not supported here")
-    if args.workers is not None and args.workers < 1:
-        raise ValueError(f"--workers must be >= 1, got {args.workers}")
-    if args.scheduler not in (None, "local") and args.workers is not None:
-        raise ValueError("--workers sizes a local process pool or local Dask cluster; with --scheduler "
-                         f"{args.scheduler} the cluster's own workers run the tasks")
+    from hfvctl.commands import workers_of
+
+    workers = workers_of(args)
     if args.batch is not None and args.batch < 1:
         raise ValueError(f"--batch must be >= 1, got {args.batch}")
-    workers = args.workers or max(1, min(2, os.cpu_count() or 1))
-    if args.scheduler is not None:
-        from hfvctl.campaign import _require_dask
-
-        _require_dask()
     if args.sweep:
         try:
             levels = [_finite_float(v.strip().rstrip("%")) for v in args.sweep.split(",")]

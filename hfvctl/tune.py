@@ -660,35 +660,14 @@ class _Candidates:
 
 
 def _run_cma(spec: TuneSpec, cand: _Candidates) -> None:
-    import cma
+    from hfvctl._cma import ask_tell
 
     x0 = np.clip(spec.start(), 0.0, 1.0)
-    opts = {"bounds": [0.0, 1.0], "seed": spec.seed + 1, "verbose": -9, "verb_log": 0,
-            "verb_disp": 0, "tolfun": 0, "tolx": 0, "tolfunhist": 0, "tolstagnation": 10**9}
-    if spec.popsize:
-        opts["popsize"] = spec.popsize
     if x0.size == 1:  # pycma needs two dimensions: a one-field tune is a 1-D scipy search
         _run_scalar(spec, cand)
         return
-    # pycma draws from numpy's global generator: give it its own, seeded per tune
-    outer = np.random.get_state()
-    try:
-        es = cma.CMAEvolutionStrategy(x0, spec.sigma0, opts)
-        mine = np.random.get_state()
-    finally:
-        np.random.set_state(outer)
-    while cand.remaining > 0:
-        outer = np.random.get_state()
-        try:
-            np.random.set_state(mine)
-            pop = es.ask()
-            mine = np.random.get_state()
-        finally:
-            np.random.set_state(outer)
-        costs = cand([np.asarray(p, float) for p in pop])
-        if len(costs) < len(pop):
-            return
-        es.tell(pop, costs)
+    ask_tell(x0, spec.sigma0, (0.0, 1.0), spec.seed + 1, cand, lambda: cand.remaining,
+             spec.popsize)
 
 
 def _popsize(spec: TuneSpec) -> int:

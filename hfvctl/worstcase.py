@@ -396,36 +396,14 @@ class _Evaluator:
 
 
 def _run_cma(spec: SearchSpec, ev: _Evaluator) -> None:
-    import cma
+    from hfvctl._cma import ask_tell
 
     best = min(range(len(ev.rows)), key=lambda i: ev.rows[i]["rho"])
     x0 = _normalised(spec, ev, ev.rows[best])
-    d = x0.size
-    if d == 1:  # pycma needs two dimensions: search the one active field by screening alone
+    if x0.size == 1:  # pycma needs two dimensions: search the one active field by screening
         return
-    # pycma draws from numpy's global generator: give it its own, seeded per search, and
-    # leave the caller's untouched (a search is a pure function of its spec)
-    outer = np.random.get_state()
-    try:
-        es = cma.CMAEvolutionStrategy(
-            x0, spec.sigma0, {"bounds": [-1.0, 1.0], "seed": spec.seed + 1, "verbose": -9,
-                             "verb_log": 0, "verb_disp": 0, "tolfun": 0, "tolx": 0,
-                             "tolfunhist": 0, "tolstagnation": 10**9})
-        mine = np.random.get_state()
-    finally:
-        np.random.set_state(outer)
-    while ev.remaining > 0:
-        outer = np.random.get_state()
-        try:
-            np.random.set_state(mine)
-            pop = es.ask()
-            mine = np.random.get_state()
-        finally:
-            np.random.set_state(outer)
-        rho = ev(pop, "cma")
-        if len(rho) < len(pop):
-            return  # the budget ended inside a generation: nothing more to tell
-        es.tell(pop, rho)
+    ask_tell(x0, spec.sigma0, (-1.0, 1.0), spec.seed + 1, lambda pop: ev(pop, "cma"),
+             lambda: ev.remaining)
 
 
 def _run_de(spec: SearchSpec, ev: _Evaluator) -> None:

@@ -6,6 +6,8 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
+from hfvctl.commands import workers_of
+
 __all__ = ["add_parser", "cmd_tune"]
 
 
@@ -96,7 +98,6 @@ def cmd_tune(args) -> int:
     import csv
     import io
     import json
-    import os
 
     from hfvctl._io import atomic_write_text
     from hfvctl.cli import EXIT_INTERRUPTED, _preset, _write_json
@@ -108,21 +109,12 @@ def cmd_tune(args) -> int:
                          ("--validate", args.validate, 0)):
         if v < low:
             raise ValueError(f"{flag} must be >= {low}, got {v}")
-    if args.workers is not None and args.workers < 1:
-        raise ValueError(f"--workers must be >= 1, got {args.workers}")
-    if args.scheduler not in (None, "local") and args.workers is not None:
-        raise ValueError("--workers sizes a local process pool or local Dask cluster; with --scheduler "
-                         f"{args.scheduler} the cluster's own workers run the tasks")
-    if args.scheduler is not None:
-        from hfvctl.campaign import _require_dask
-
-        _require_dask()
+    workers = workers_of(args)
     spec = _spec(args)  # everything validated before anything runs or is written
     compare = [_preset(c) for c in args.compare]
     if args.validate and (args.validation_seed if args.validation_seed is not None
                           else args.seed + 1) == args.seed:
         raise ValueError(f"--validation-seed must differ from --seed {args.seed}")
-    workers = args.workers or max(1, min(2, os.cpu_count() or 1))
     out = Path(args.out)
     print(f"tune: {len(spec.tunables)} fields of '{spec.base.name}', {spec.budget} candidates × "
           f"{spec.n_models} models, then {args.validate} held-out samples", flush=True)

@@ -9,6 +9,8 @@ import io
 import sys
 from pathlib import Path
 
+from hfvctl.commands import workers_of
+
 __all__ = ["add_parser", "cmd_worstcase"]
 
 
@@ -110,24 +112,13 @@ def _report(res, out: Path, label: str, figures: bool, mc=None) -> list[Path]:
 
 
 def cmd_worstcase(args) -> int:
-    import os
-
     from hfvctl.cli import EXIT_INTERRUPTED, _finite_float, _write_json
     from hfvctl.uncertainty import parse_dispersion, spec_at_level
     from hfvctl.worstcase import margin, search
 
     if args.budget < 1:
         raise ValueError(f"--budget must be >= 1, got {args.budget}")
-    if args.workers is not None and args.workers < 1:
-        raise ValueError(f"--workers must be >= 1, got {args.workers}")
-    if args.scheduler not in (None, "local") and args.workers is not None:
-        raise ValueError("--workers sizes a local process pool or local Dask cluster; with --scheduler "
-                         f"{args.scheduler} the cluster's own workers run the tasks")
-    if args.scheduler is not None:
-        from hfvctl.campaign import _require_dask
-
-        _require_dask()
-    workers = args.workers or max(1, min(2, os.cpu_count() or 1))
+    workers = workers_of(args)
     out = Path(args.out)
     try:
         if args.margin:
