@@ -32,7 +32,7 @@
     ``SubprocessCluster`` and a 1 MB cache, what ``--scheduler local`` does
     now); then the store's rows/s with each cache size, alternating.
 
-    nice -n 10 python analysis/bench_campaign_scale.py memory --tasks 20000
+    nice -n 10 python analysis/bench_campaign_scale.py memory --tasks 20000 --repeats 2
 
 ``overhead``
     records per second through ``execute`` on a LocalCluster of 2 workers
@@ -343,7 +343,7 @@ def memory(args) -> dict:
     import statistics
 
     report: dict = {"tasks": args.tasks, "runs": []}
-    for variant in ("before", "after", "before", "after"):
+    for variant in ("before", "after") * args.repeats:
         with tempfile.TemporaryDirectory() as tmp:
             r = subprocess.run([sys.executable, "-c", _MEMORY_CHILD, variant, str(args.tasks),
                                 tmp], capture_output=True, text=True, check=True)
@@ -411,6 +411,7 @@ def main(argv=None) -> int:
     sp.add_argument("--tasks", type=int, default=20000)
     sp = sub.add_parser("memory")
     sp.add_argument("--tasks", type=int, default=20000)
+    sp.add_argument("--repeats", type=int, default=2, help="before/after pairs")
     args = ap.parse_args(argv)
     if args.what == "first-line":
         _save("bench_campaign_first_line", first_line(args))
