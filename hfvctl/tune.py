@@ -315,8 +315,9 @@ class TuneSpec:
     popsize: int | None = None
     """Candidates per CMA-ES generation (default pycma's 4 + 3 ln d)."""
     optimiser: str = "cma"
-    """``cma`` (CMA-ES, the default, chosen by measurement: analysis/tune_choice.py) or
-    ``random`` (uniform draws in the unit box, in batches of the same size: the baseline)."""
+    """``cma`` (CMA-ES, the default: in analysis/tune_choice.py it kept 14-20 of 48
+    candidates feasible where random draws kept 1-3) or ``random`` (uniform draws in the
+    unit box, in batches of the same size: the baseline)."""
 
     def __post_init__(self) -> None:
         for name, low in (("models", 0), ("seed", 0), ("budget", 1)):
