@@ -71,7 +71,7 @@ __all__ = ["CampaignSpec", "CampaignStore", "run_record", "execute", "run_campai
            "summarize", "summarize_store", "summary_table", "read_rows", "finish", "ROW_COLUMNS",
            "sample_record", "result_row",
            "ACCURATE_E_V", "EXECUTORS", "HISTORY_RUNS", "auto_batch", "Executor",
-           "run_keyed"]
+           "run_keyed", "spec_toml"]
 
 #: |e_V(t_final)| at or below this [ft/s], with no chattering, counts as accurate tracking.
 ACCURATE_E_V = 1e-3
@@ -269,12 +269,7 @@ class CampaignSpec:
 
     def to_toml(self) -> str:
         """``campaign.toml``: this spec, its dispersion and disturbances, and the hfvctl version."""
-        data = {"hfvctl_version": __version__, **self.to_dict(),
-                # each reader owns its format: store the data it reads back
-                "dispersion": _toml.loads(dump_dispersion(self.dispersion))}
-        if self.disturbances is not None:
-            data["disturbances"] = self.disturbances.to_dict()
-        return f"# hfvctl campaign, written by hfvctl {__version__}\n" + _toml.dumps(data)
+        return spec_toml("campaign", self.to_dict(), self.dispersion, self.disturbances)
 
     @classmethod
     def from_toml(cls, text: str, source: str = "campaign.toml") -> CampaignSpec:
@@ -291,6 +286,19 @@ class CampaignSpec:
             data["preset"] = preset_from_dict(data["preset"], f"{source}: [preset]")
         return cls(dispersion=dispersion, disturbances=disturbances, solver=solver,
                    **{k: tuple(v) if isinstance(v, list) else v for k, v in data.items()})
+
+
+def spec_toml(kind: str, data: dict, dispersion: DispersionSpec,
+              disturbances: Disturbances | None) -> str:
+    """A study's spec as TOML (a campaign, a search, a tune): its plain ``data``, the
+    dispersion and disturbances as their readers write them, and the hfvctl version. What
+    a store keeps to recognise the study on a rerun."""
+    out = {"hfvctl_version": __version__, **data,
+           # each reader owns its format: store the data it reads back
+           "dispersion": _toml.loads(dump_dispersion(dispersion))}
+    if disturbances is not None:
+        out["disturbances"] = disturbances.to_dict()
+    return f"# hfvctl {kind}, written by hfvctl {__version__}\n" + _toml.dumps(out)
 
 
 # ------------------------------------------------------------------ one task

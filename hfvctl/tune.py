@@ -57,7 +57,7 @@ import numpy as np
 
 from hfvctl import __version__, _toml
 from hfvctl.actuators import ACTUATOR_CASES
-from hfvctl.campaign import CampaignSpec, Executor, run_keyed, sample_record
+from hfvctl.campaign import CampaignSpec, Executor, run_keyed, sample_record, spec_toml
 from hfvctl.controllers import (
     STAGES,
     ControllerParams,
@@ -69,7 +69,6 @@ from hfvctl.integrate import SolverSettings
 from hfvctl.requirements import Requirement, parse_requirements
 from hfvctl.uncertainty import (
     DispersionSpec,
-    dump_dispersion,
     parse_dispersion,
     sample_generator,
 )
@@ -439,11 +438,7 @@ class TuneSpec:
 
     def to_toml(self) -> str:
         """The tune as TOML."""
-        data = {"hfvctl_version": __version__, **self.to_dict(),
-                "dispersion": _toml.loads(dump_dispersion(self.dispersion))}
-        if self.disturbances is not None:
-            data["disturbances"] = self.disturbances.to_dict()
-        return f"# hfvctl tune, written by hfvctl {__version__}\n" + _toml.dumps(data)
+        return spec_toml("tune", self.to_dict(), self.dispersion, self.disturbances)
 
     def task_index(self, task) -> int:
         """A model run's key: ``evaluation × n_models + model`` (validation: the run)."""

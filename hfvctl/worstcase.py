@@ -44,7 +44,7 @@ import numpy as np
 
 from hfvctl import __version__, _toml
 from hfvctl.actuators import ACTUATOR_CASES
-from hfvctl.campaign import CampaignSpec, Executor, run_keyed, sample_record
+from hfvctl.campaign import CampaignSpec, Executor, run_keyed, sample_record, spec_toml
 from hfvctl.controllers import ControllerParams
 from hfvctl.disturbances import Disturbances
 from hfvctl.integrate import SolverSettings
@@ -53,7 +53,6 @@ from hfvctl.uncertainty import (
     BOUC_WEN_FIELDS,
     DEADZONE_FIELDS,
     DispersionSpec,
-    dump_dispersion,
     parse_dispersion,
     spec_at_level,
 )
@@ -201,12 +200,8 @@ class SearchSpec:
 
     def to_toml(self) -> str:
         """The search as TOML (what its store holds, to recognise it on a rerun)."""
-        data = {"hfvctl_version": __version__, **self.to_dict(),
-                "dispersion": _toml.loads(dump_dispersion(self.dispersion))}
-        if self.disturbances is not None:
-            data["disturbances"] = self.disturbances.to_dict()
-        return f"# hfvctl worst-case search, written by hfvctl {__version__}\n" + \
-            _toml.dumps(data)
+        return spec_toml("worst-case search", self.to_dict(), self.dispersion,
+                         self.disturbances)
 
     def task_index(self, task) -> int:
         """An evaluation's key (its index)."""
