@@ -34,6 +34,15 @@
 
     nice -n 10 python analysis/bench_campaign_scale.py memory --tasks 20000 --repeats 2
 
+``finish``
+    what a campaign does after its last run (``runs.csv``, ``runs.parquet``,
+    ``summary.json`` from the store: :func:`hfvctl.campaign.finish`), on the
+    store a ``scale`` run left and on a copy cut to a tenth of its rows, each
+    in a fresh process: the RSS before and the peak after, so the rise at the
+    end of a ``scale`` run can be told from growth with n.
+
+    nice -n 10 python analysis/bench_campaign_scale.py finish --dir /tmp/scale50k --n 50000
+
 ``overhead``
     records per second through ``execute`` on a LocalCluster of 2 workers
     with tasks that return a record of a real one's size and do no work: the
@@ -146,6 +155,9 @@ def scale(args) -> dict:
         write_rate = 200 * 256 / (time.perf_counter() - tw)
         ws.close()
     after = [r for t, r in samples if t >= 60.0]
+    # the last run's progress line: what follows is finish() (runs.csv, parquet, summary)
+    last_run = max((t for t, line in lines if f"{count}/{args.n} runs" in line), default=wall)
+    during = [r for t, r in samples if 60.0 <= t <= last_run]
     first = next((t for t, line in lines if "runs (" in line and "/" in line), None)
     run_rate = count / wall
     report = {
@@ -158,6 +170,10 @@ def scale(args) -> dict:
         "client_peak_rss_after_60s_mb": max(after) if after else None,
         "client_rss_at_60s_mb": after[0] if after else None,
         "client_rss_last_mb": samples[-1][1],
+        "last_run_s": last_run,
+        "client_peak_rss_60s_to_last_run_mb": max(during) if during else None,
+        "client_peak_rss_after_last_run_mb": max((r for t, r in samples if t > last_run),
+                                                 default=None),
         "rss_samples_every_30s": [(round(t), round(r, 1)) for t, r in samples[::30]],
         "store_write_rows_per_s": write_rate, "store_write_over_run_rate": write_rate / run_rate,
         "store_mb": size_mb, "store_bytes_per_row": size_mb * 1e6 / max(count, 1),
@@ -191,6 +207,41 @@ out["runs_parquet_s"] = time.perf_counter() - t
 out["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 print(json.dumps(out))
 """
+
+
+_FINISH_CHILD = r"""
+import json, resource, sys, time
+from hfvctl.campaign import CampaignSpec, CampaignStore, finish
+store = CampaignStore(sys.argv[1])
+store.open(CampaignSpec(n=int(sys.argv[2]), controllers=("aatc",), t_final=float(sys.argv[3])))
+before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+t = time.perf_counter()
+finish(store)
+print(json.dumps({"rows": store.count(), "rss_before_finish_mb": before,
+                  "peak_rss_after_finish_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+                  / 1024, "finish_s": time.perf_counter() - t}))
+"""
+
+
+def finish_bench(args) -> dict:
+    import shutil
+    import sqlite3
+
+    report = {"command": f"finish --dir {args.dir} --n {args.n} --t-final {args.t_final}"}
+    with tempfile.TemporaryDirectory() as tmp:
+        for label, keep in (("tenth", args.n // 10), ("all", args.n)):
+            d = Path(tmp) / label
+            shutil.copytree(args.dir, d, ignore=shutil.ignore_patterns("runs.*", "summary.json"))
+            with sqlite3.connect(d / "store.sqlite") as db:
+                db.execute("DELETE FROM evaluations WHERE run >= ?", (keep,))
+                db.execute("DELETE FROM histories WHERE key NOT IN (SELECT key FROM evaluations)")
+            r = subprocess.run([sys.executable, "-c", _FINISH_CHILD, str(d), str(args.n),
+                                str(args.t_final)], capture_output=True, text=True, check=True)
+            report[label] = json.loads(r.stdout.splitlines()[-1])
+            report[label]["finish_rss_rise_mb"] = (report[label]["peak_rss_after_finish_mb"]
+                                                   - report[label]["rss_before_finish_mb"])
+            print(label, report[label], flush=True)
+    return report
 
 
 def store_bench(args) -> dict:
@@ -407,6 +458,10 @@ def main(argv=None) -> int:
     sp = sub.add_parser("store")
     sp.add_argument("--rows", type=int, default=1_000_000)
     sp.add_argument("--dir", default=None, help="keep (or reuse) the synthetic store here")
+    sp = sub.add_parser("finish")
+    sp.add_argument("--dir", required=True, help="a store a `scale` run left")
+    sp.add_argument("--n", type=int, default=50000)
+    sp.add_argument("--t-final", type=float, default=0.5)
     sp = sub.add_parser("overhead")
     sp.add_argument("--tasks", type=int, default=20000)
     sp = sub.add_parser("memory")
@@ -419,6 +474,8 @@ def main(argv=None) -> int:
         _save(f"bench_campaign_scale_n{args.n}", scale(args))
     elif args.what == "memory":
         _save("bench_campaign_memory", memory(args))
+    elif args.what == "finish":
+        _save(f"bench_campaign_finish_n{args.n}", finish_bench(args))
     elif args.what == "overhead":
         _save("bench_campaign_overhead", overhead(args))
     else:

@@ -1,6 +1,7 @@
 """Issue 17's tuning results (a), (b), (c), each a `hfvctl.tune` run with its validation.
 
     python analysis/tune_results.py --part a --workers 2
+    python analysis/tune_results.py --part a_margin --models 32 --budget 100 --workers 2
     python analysis/tune_results.py --part b --workers 2
     python analysis/tune_results.py --part c --workers 2
 
@@ -12,6 +13,8 @@
 (b) from `robust`, under the SPEC 9 disturbances at L = 10 %: minimise p95 of max |e_h|
     after 20 s over 16 samples + nominal (envelope and no elevator jumps, command and
     surface, hard); held out 200.
+(a_margin) as (a), with every linear loop's disk margin >= 0.6 a hard requirement too
+    (run with --models 32).
 (c) the faithful AATC (decaying iota, no k_i, no iota floors) from `tuned`, L = 10 %:
     burst-free (no chattering, envelope) hard, objective p95 |e_V(200)|; held out 200.
 
@@ -50,6 +53,12 @@ PARTS = {
     "a": dict(tunables=STAGE_GAINS, preset="tuned", requirements=TARGETS,
               objective="maximize min(rho)", dispersion="20%", extra_levels=(0.3,),
               compare=("robust",)),
+    # (a) again with a linear-margin requirement: the first (a) met every training model but
+    # lost 7/200 held-out samples to bursts and slow altitude convergence, with disk margins
+    # 0.57/0.20/0.31 (δe/Φ/h) where `robust` has 1.04/0.66/0.70
+    "a_margin": dict(tunables=STAGE_GAINS, preset="tuned", requirements=TARGETS,
+                     objective="maximize min(rho)", dispersion="20%", extra_levels=(0.3,),
+                     compare=("robust",), min_disk_margin=0.6),
     # "no chattering" flags every model under the SPEC 9 noise (Φ's total variation
     # 0.020-0.025 /s > 0.02 /s), whatever the gains: the issue's "no elevator jumps" instead
     "b": dict(tunables=STAGE_GAINS, preset="robust",
@@ -80,7 +89,7 @@ def main() -> None:
                     requirements=part["requirements"], objective=part["objective"],
                     models=args.models, dispersion=part["dispersion"], seed=args.seed,
                     disturbances=load_disturbances(dist) if dist else None,
-                    budget=args.budget)
+                    budget=args.budget, min_disk_margin=part.get("min_disk_margin", 0.0))
     t0 = time.perf_counter()
 
     best = [float("inf")]

@@ -558,15 +558,30 @@ def _chunks(tasks: Iterable, size: int) -> Iterator[list]:
         yield chunk
 
 
+def _ramped_chunks(tasks: Iterable, size: int) -> Iterator[list]:
+    """Chunks of 1, 2, 4, … tasks up to ``size``, then ``size``: the first result (and the
+    progress rate) arrives after one task whatever the batch, and the number of chunks
+    grows by at most log2(size)."""
+    it = iter(tasks)
+    k = 1
+    while True:
+        chunk = list(islice(it, k))
+        if not chunk:
+            return
+        yield chunk
+        k = min(2 * k, size)
+
+
 def _run_batch(fn: Callable, spec, tasks: list) -> list:
     return [fn(spec, task) for task in tasks]
 
 
 #: Tasks in flight per worker: enough to hide a round trip, few enough that nothing grows.
 IN_FLIGHT_PER_WORKER = 4
-#: The automatic batch keeps a campaign at or below this many submissions: the Dask client
-#: keeps ≈ 1 KB per submission it has made (measured, analysis/bench_campaign_scale.py), so
-#: its memory stays bounded whatever n.
+#: The automatic batch keeps a campaign at or below this many submissions (plus the
+#: log2(batch) small ones :func:`_ramped_chunks` starts with): a Dask scheduler keeps a
+#: little per submission for the whole session (span metadata, ≈ 1 KB measured by
+#: analysis/bench_campaign_scale.py), so its memory stays bounded whatever n.
 MAX_SUBMISSIONS = 10_000
 
 
@@ -664,7 +679,8 @@ class Executor:
         else:
             limit = self.in_flight or IN_FLIGHT_PER_WORKER * self.workers
             results = self._pool.imap_unordered(
-                _call, ((fn, spec, chunk) for chunk in _chunks(tasks, self.batch)), limit)
+                _call, ((fn, spec, chunk) for chunk in _ramped_chunks(tasks, self.batch)),
+                limit)
             try:
                 for records in results:
                     for record in records:
@@ -728,7 +744,7 @@ def _execute_dask(client, fn, spec, tasks, on_done, workers, in_flight, batch,
     token = tokenize(spec.to_toml() if hasattr(spec, "to_toml") else repr(spec),
                      fn.__module__, fn.__qualname__, *([tag] if tag else []))
     index = spec.task_index if hasattr(spec, "task_index") else repr
-    chunks = _chunks(tasks, batch)
+    chunks = _ramped_chunks(tasks, batch)
     # with_results: the results are gathered in the background as tasks finish, not by
     # one blocking round trip per future in this loop
     ac = as_completed(with_results=True)
@@ -745,8 +761,11 @@ def _execute_dask(client, fn, spec, tasks, on_done, workers, in_flight, batch,
             chunk = next(chunks, None)
             if chunk is None:
                 return
+            # the key names the chunk's tasks, not only its first: after a restart the
+            # pending tasks chunk differently, and a stale chunk must not be attached to
+            ids = [index(t) for t in chunk]
             ac.add(client.submit(_run_batch, fn, spec, chunk, retries=2,
-                                 key=f"hfvctl-task-{token}-{index(chunk[0])}"))
+                                 key=f"hfvctl-task-{token}-{ids[0]}-{tokenize(ids)[:12]}"))
 
     try:
         top_up()

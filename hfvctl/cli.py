@@ -190,9 +190,10 @@ def cmd_preset(args) -> int:
 
 def cmd_stability(args) -> int:
     from hfvctl.stability import (
+        SERVO_TAU,
+        design_margins,
         integral_stability,
         local_stability,
-        loop_margins,
         stability_report,
     )
 
@@ -200,13 +201,8 @@ def cmd_stability(args) -> int:
         sys.stdout.write(_dumps(stability_report(args.preset, _params(args))))
         return 0
     ls = local_stability(args.preset, _params(args))
-    full = integral_stability(args.preset, _params(args), servo_tau=0.03)
-    margins = {}
-    for loop in ("delta_e", "Phi", "h"):
-        try:
-            margins[loop] = loop_margins(args.preset, loop, _params(args), servo_tau=0.03)
-        except ValueError:  # the paper's altitude form has no ḣ_cmd to break at
-            continue
+    full = integral_stability(args.preset, _params(args), servo_tau=SERVO_TAU)
+    margins = design_margins(args.preset, _params(args), servo_tau=SERVO_TAU)
     print(f"Proportional part of preset '{ls.preset}' (N̂ = 0, c = 0) closed around the plant "
           "at the 7700 ft/s, 85000 ft trim:")
     for row in ls.as_rows():
@@ -218,7 +214,7 @@ def cmd_stability(args) -> int:
         print(f"UNSTABLE: {len(ls.unstable)} eigenvalue(s) in the right half plane; "
               f"the fastest grows e-fold every {1.0 / fastest:.3g} s" if fastest > 0 else
               f"UNSTABLE: {len(ls.unstable)} eigenvalue(s) on the imaginary axis")
-    print(f"With the integral terms (k_i) and a 0.03 s servo: "
+    print(f"With the integral terms (k_i) and a {SERVO_TAU:g} s servo: "
           f"{'stable' if full.stable else 'UNSTABLE'}, rightmost pole "
           f"{_cplx(full.eigenvalues[0].real, full.eigenvalues[0].imag)}")
     if full.stable:

@@ -42,9 +42,12 @@ from hfvctl.params import HFVParams
 from hfvctl.plant import hfv_plant
 from hfvctl.trim import _participation, central_jacobian, trim_cruise
 
-__all__ = ["LocalStability", "proportional_part", "local_stability", "integral_part",
-           "linear_loop", "integral_stability", "LoopMargins", "loop_margins",
+__all__ = ["SERVO_TAU", "LocalStability", "proportional_part", "local_stability", "integral_part",
+           "linear_loop", "integral_stability", "LoopMargins", "loop_margins", "design_margins",
            "stability_report"]
+
+#: The servo lag of ``hfvctl stability``'s reports and margins [s].
+SERVO_TAU = 0.03
 
 
 @dataclass(frozen=True)
@@ -312,18 +315,21 @@ def loop_margins(design: str | ControllerParams = "tuned", loop: str = "delta_e"
 
 
 def stability_report(preset: str | ControllerParams = "tuned",
-                     params: HFVParams | None = None, servo_tau: float = 0.03) -> dict:
+                     params: HFVParams | None = None, servo_tau: float = SERVO_TAU) -> dict:
     """What ``hfvctl stability --json`` prints: the proportional part's eigenvalues, those
     with the integral terms and a ``servo_tau`` servo, and the loop margins at δe, Φ and
     the altitude stage (those the design has), JSON-ready."""
     ls = local_stability(preset, params)
     full = integral_stability(preset, params, servo_tau=servo_tau)
-    margins = {}
-    for loop in ("delta_e", "Phi", "h"):
-        try:
-            margins[loop] = loop_margins(preset, loop, params, servo_tau=servo_tau).as_dict()
-        except ValueError:  # the paper's altitude form has no ḣ_cmd to break at
-            continue
+    margins = {loop: m.as_dict() for loop, m in design_margins(preset, params, servo_tau).items()}
     return {"preset": ls.preset, "stable": ls.stable, "eigenvalues": ls.as_rows(),
             "with_integrals_and_servo": {"stable": full.stable, "eigenvalues": full.as_rows()},
             "margins": margins}
+
+
+def design_margins(preset: str | ControllerParams = "tuned", params: HFVParams | None = None,
+                   servo_tau: float = SERVO_TAU) -> dict[str, LoopMargins]:
+    """:func:`loop_margins` of every loop the design has: δe, Φ and (rate form) ḣ_cmd."""
+    design = get_preset(preset) if isinstance(preset, str) else preset
+    loops = ("delta_e", "Phi", "h") if design.altitude_form == "rate" else ("delta_e", "Phi")
+    return {loop: loop_margins(design, loop, params, servo_tau=servo_tau) for loop in loops}

@@ -317,6 +317,13 @@ class TuneSpec:
     """``cma`` (CMA-ES, the default: in analysis/tune_choice.py it kept 14-20 of 48
     candidates feasible where random draws kept 1-3) or ``random`` (uniform draws in the
     unit box, in batches of the same size: the baseline)."""
+    min_disk_margin: float = 0.0
+    """Hard requirement on the candidate's linear loops [-]: the symmetric disk margin α of
+    each loop :func:`hfvctl.stability.design_margins` breaks (δe, Φ and, in the rate form,
+    ḣ_cmd; nominal cruise, 0.03 s servo, as ``hfvctl stability``) at least this; 0: none.
+    α = 0.6 guarantees gains 0.54-1.86 and ±33° at once. Computed once per candidate on
+    the nominal model's worker and counted in that model's ρ (``rho_margin``), so the
+    simulations' ranking and the margin share one cost (``systune``'s margin goal)."""
 
     def __post_init__(self) -> None:
         for name, low in (("models", 0), ("seed", 0), ("budget", 1)):
@@ -347,6 +354,14 @@ class TuneSpec:
         if self.optimiser not in OPTIMISERS:
             raise ValueError(f"unknown optimiser {self.optimiser!r}; expected one of "
                              f"{OPTIMISERS}")
+        dm = self.min_disk_margin
+        if isinstance(dm, bool) or not isinstance(dm, (int, float)) or not 0.0 <= dm < 2.0:
+            raise ValueError(f"min_disk_margin must be a number in [0, 2) (a symmetric disk "
+                             f"margin; 0: none), got {dm!r}")
+        if dm > 0.0 and self.controller != "aatc":
+            raise ValueError("min_disk_margin needs controller 'aatc': the margins are those "
+                             "of the design's linear part (hfvctl stability)")
+        object.__setattr__(self, "min_disk_margin", float(dm))
         p = self.popsize
         if p is not None and (isinstance(p, bool) or not isinstance(p, (int, np.integer))
                               or p < 2):
@@ -433,6 +448,8 @@ class TuneSpec:
                  requirements=list(self.requirements), objective=self.objective,
                  models=self.models, worst=[list(z) for z in self.worst], budget=self.budget,
                  sigma0=self.sigma0, popsize=self.popsize or 0, optimiser=self.optimiser)
+        if self.min_disk_margin > 0.0:  # absent when off: a stored tune is still recognised
+            d["min_disk_margin"] = self.min_disk_margin
         d["preset"] = preset_to_dict(self.base)
         return d
 
@@ -447,13 +464,23 @@ class TuneSpec:
     def columns(self) -> dict[str, str]:
         """Columns of a model row: the campaign row's, then ``evaluation``, ``model``,
         ``model_kind``, the design's tunable values ``x.<field>``, ``rho`` (the model's
-        smallest hard robustness) and ``rho_1`` … (each requirement)."""
+        smallest hard robustness) and ``rho_1`` … (each requirement); with
+        ``min_disk_margin``, ``disk_margin.<loop>`` and ``rho_margin`` (the nominal
+        model's row only)."""
         cols = dict(self.campaign(self.seed).columns())
         cols.update(evaluation="INTEGER", model="INTEGER", model_kind="TEXT")
         cols.update({f"x.{t.field}": "REAL" for t in self.tunables})
         cols["rho"] = "REAL"
         cols.update({f"rho_{k}": "REAL" for k in range(1, len(self.requirements) + 1)})
+        if self.min_disk_margin > 0.0:
+            cols.update({f"disk_margin.{loop}": "REAL" for loop in self._margin_loops})
+            cols["rho_margin"] = "REAL"
         return cols
+
+    @property
+    def _margin_loops(self) -> tuple[str, ...]:
+        return ("delta_e", "Phi", "h") if self.base.altitude_form == "rate" else \
+            ("delta_e", "Phi")
 
 
 def drawn_variates(dispersion: DispersionSpec, seed: int, index: int) -> tuple[float, ...]:
@@ -495,11 +522,32 @@ def evaluate_model(spec: TuneSpec, task) -> dict:
     rhos = [r.robustness(row) for r in spec.reqs]
     row.update(evaluation=evaluation, model=model, model_kind=kind)
     row.update({f"x.{t.field}": t.get(design) for t in spec.tunables})
-    row["rho"] = min(rhos)
     row.update({f"rho_{k}": v for k, v in enumerate(rhos, start=1)})
+    if spec.min_disk_margin > 0.0 and kind == "nominal":
+        rhos.append(_margin_robustness(spec, design, row))
+    row["rho"] = min(rhos)
     record["history"] = {}
     record["index"] = key
     return record
+
+
+def _margin_robustness(spec: TuneSpec, design: ControllerParams, row: dict) -> float:
+    """Write the design's disk margins into ``row``; their robustness (α_min − A)/A."""
+    from hfvctl.stability import SERVO_TAU, design_margins, integral_stability
+
+    try:
+        # a disk margin is read off the sensitivity; it means nothing if the loop is unstable
+        stable = integral_stability(design, servo_tau=SERVO_TAU).stable
+        alphas = {loop: m.disk_margin if stable else 0.0
+                  for loop, m in design_margins(design, servo_tau=SERVO_TAU).items()}
+    except (ValueError, np.linalg.LinAlgError):  # no trim or linearisation: no margin
+        alphas = {}
+    row.update({f"disk_margin.{loop}": alphas.get(loop, math.nan)
+                for loop in spec._margin_loops})
+    smallest = min(alphas.values(), default=math.nan)
+    rho = (smallest - spec.min_disk_margin) / spec.min_disk_margin
+    row["rho_margin"] = rho if math.isfinite(rho) else -1.0  # unstable: α = NaN
+    return row["rho_margin"]
 
 
 def _same_design(spec: TuneSpec, row: dict, task) -> str | None:

@@ -253,6 +253,25 @@ def test_a_batch_submits_that_many_tasks_at_a_time():
         assert max(gap) == batch - 1
 
 
+def test_chunks_ramp_up_so_the_first_result_comes_after_one_task():
+    from hfvctl.campaign import _ramped_chunks
+
+    chunks = list(_ramped_chunks(range(20), 8))
+    assert [len(c) for c in chunks] == [1, 2, 4, 8, 5]
+    assert [t for c in chunks for t in c] == list(range(20))
+    for n, b in ((123_457, 13), (10_000, 1), (5, 64)):
+        count = sum(1 for _ in _ramped_chunks(range(n), b))
+        assert math.ceil(n / b) <= count <= math.ceil(n / b) + math.ceil(math.log2(b)) + 1
+    # through the pool with a batch of 50: the first record arrives with one task taken
+    seen, gap = [], []
+
+    def on_done(r):
+        gap.append(len(seen) - len(gap) - 1)
+    execute(operator.add, 1000, _counting(30, seen), on_done, workers=2, in_flight=1,
+            batch=50)
+    assert len(gap) == 30 and gap[0] == 0
+
+
 def test_automatic_batch_bounds_the_number_of_submissions():
     from hfvctl.campaign import MAX_SUBMISSIONS, auto_batch
 

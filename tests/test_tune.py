@@ -6,6 +6,7 @@ again) and bad input. Short horizons: the tuner's logic does not depend on the h
 import json
 import math
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -380,3 +381,58 @@ def test_the_random_baseline_draws_the_unit_box_from_its_own_seeded_generator(tm
         assert design.h.k == pytest.approx(0.2 * 5.0 ** ui[0], rel=1e-13)   # log [0.2, 1]
         assert design.gamma.ki == pytest.approx(20.0 * ui[1], rel=1e-13)
     assert len(res.designs) == 5 and res.designs[0] == spec.base
+
+
+# ------------------------------------------------------------------ margin requirement
+
+def _disk_margin_by_hand(L) -> float:
+    """Symmetric disk margin from the definition: α = 1 / max_ω |S − 1/2| = 2 / max |S − T|
+    (S = 1/(1 + L), T = L/(1 + L)), on a dense log grid (python-control not involved)."""
+    w = np.logspace(-4, 3, 20000)
+    A, B, C, D = (np.asarray(m) for m in (L.A, L.B, L.C, L.D))
+    eye = np.eye(A.shape[0])
+    lw = np.array([(C @ np.linalg.solve(1j * x * eye - A, B) + D)[0, 0] for x in w])
+    s = 1.0 / (1.0 + lw)
+    return float(1.0 / np.max(np.abs(s - 0.5)))
+
+
+def test_the_disk_margin_requirement_is_robust_s_margins_counted_on_the_nominal(tmp_path):
+    from hfvctl.stability import design_margins
+
+    loops = design_margins("robust")
+    # the margins the requirement reads, against the definition (grid: 0.5 % agreement)
+    alpha = {k: _disk_margin_by_hand(m.loop_transfer) for k, m in loops.items()}
+    for k, m in loops.items():
+        assert m.disk_margin == pytest.approx(alpha[k], rel=5e-3), k
+    smallest = min(alpha.values())   # robust: 0.66, the Φ loop
+    assert 0.5 < smallest < 1.0
+    for bound, out in ((0.5, tmp_path / "met"), (1.0, tmp_path / "missed")):
+        spec = TuneSpec(**{**_SMALL, "budget": 1, "min_disk_margin": bound})
+        res = tune(spec, out)
+        rows = _rows(out)
+        nominal = [r for r in rows if r["model_kind"] == "nominal"]
+        assert len(nominal) == 1 and len(rows) == spec.n_models
+        (nom,) = nominal
+        assert nom["rho_margin"] == pytest.approx((smallest - bound) / bound, rel=5e-3)
+        for k in alpha:
+            assert nom[f"disk_margin.{k}"] == pytest.approx(alpha[k], rel=5e-3)
+        # the margin joins the nominal's ρ; the samples carry none
+        assert nom["rho"] == min(nom["rho_margin"], nom["rho_1"], nom["rho_2"])
+        for r in rows:
+            if r is not nom:
+                assert r["rho_margin"] is None and r["rho"] == min(r["rho_1"], r["rho_2"])
+        # the nominal meets the simulated bounds, so the margin alone decides its pass
+        assert min(nom["rho_1"], nom["rho_2"]) >= 0 and (nom["rho"] >= 0) == (bound == 0.5)
+        assert res.scores[0].n_meeting == sum(r["rho"] >= 0 for r in rows)
+    # another bound is another tune
+    with pytest.raises(ValueError, match="holds another tune"):
+        tune(TuneSpec(**{**_SMALL, "budget": 1, "min_disk_margin": 0.6}), tmp_path / "met")
+
+
+@pytest.mark.parametrize("value, words", [
+    (float("nan"), "min_disk_margin"), (-0.1, "[0, 2)"), (2.0, "[0, 2)"), (True, "number")])
+def test_bad_disk_margin_bounds_are_refused(value, words):
+    with pytest.raises(ValueError, match=re.escape(words)):
+        TuneSpec(**{**_SMALL, "min_disk_margin": value})
+    with pytest.raises(ValueError, match="controller 'aatc'"):
+        TuneSpec(**{**_SMALL, "min_disk_margin": 0.6, "controller": "catc"})

@@ -50,6 +50,9 @@ def add_parser(sub, run_options) -> None:
     sp.add_argument("--optimiser", choices=["cma", "random"], default="cma",
                     help="CMA-ES (default, chosen by measurement) or uniform random draws "
                          "(the baseline)")
+    sp.add_argument("--min-disk-margin", type=float, default=0.0, metavar="ALPHA",
+                    help="hard requirement: every linear loop of the candidate (hfvctl "
+                         "stability) has a disk margin >= ALPHA, e.g. 0.6; 0: none")
     sp.add_argument("--validate", type=int, default=200, metavar="N",
                     help="held-out samples (another seed) the result is validated on; 0: none")
     sp.add_argument("--validation-seed", type=int, default=None,
@@ -78,7 +81,8 @@ def _spec(args):
                     disturbances=_disturbances(args), t_final=args.t_final,
                     sample_rate=args.sample_rate, solver=_solver(args),
                     design_model=args.design_model, budget=args.budget, sigma0=args.sigma0,
-                    popsize=args.popsize, optimiser=args.optimiser)
+                    popsize=args.popsize, optimiser=args.optimiser,
+                    min_disk_margin=args.min_disk_margin)
 
 
 class _Progress:
