@@ -329,6 +329,8 @@ def test_sigkill_then_rerun_runs_no_committed_model_run_again(tmp_path):
     ('h.k = [0.1, 1.0]', ["--objective", "p95(max_abs_e_h_after_20s)", "--t-final", "5"],
      "beyond 20 s"),
     ('h.k = [0.1, 1.0]', ["--preset", "nosuch"], "nosuch"),
+    ('h.k = [0.1, 1.0]', ["--min-disk-margin", "nan"], "min_disk_margin"),
+    ('h.k = [0.1, 1.0]', ["--min-disk-margin", "0.5", "--controller", "catc"], "'aatc'"),
 ])
 def test_bad_tune_input_exits_2_with_one_line_and_writes_nothing(tmp_path, tunables, flags,
                                                                  words):
