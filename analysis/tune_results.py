@@ -27,12 +27,13 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import sys
 import time
 from pathlib import Path
 
 from hfvctl._io import atomic_write_text
 from hfvctl.campaign import Executor
-from hfvctl.controllers import get_preset, preset_to_toml
+from hfvctl.controllers import get_preset, load_preset, preset_to_toml
 from hfvctl.disturbances import load_disturbances
 from hfvctl.store import Store
 from hfvctl.tune import TuneSpec, before_after_table, parse_tunables, summary, tune, validate
@@ -81,15 +82,30 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--out", default="/tmp/hfvctl_tune")
+    ap.add_argument("--preset", default=None,
+                    help="start from this preset (a name or file) instead of the part's")
+    ap.add_argument("--objective", default=None, help="instead of the part's")
+    ap.add_argument("--sigma0", type=float, default=0.2)
+    ap.add_argument("--compare", action="append", default=None, help="instead of the part's")
+    ap.add_argument("--name", default=None, help="results name (default: the part)")
     args = ap.parse_args()
-    part = PARTS[args.part]
-    out = Path(args.out) / args.part
+    part = dict(PARTS[args.part])
+    for key in ("preset", "objective", "compare"):
+        if getattr(args, key) is not None:
+            part[key] = getattr(args, key)
+    if part["compare"] == ["none"]:
+        part["compare"] = ()
+    if str(part["preset"]).endswith(".toml"):
+        part["preset"] = load_preset(part["preset"])
+    name = args.name or args.part
+    out = Path(args.out) / name
     dist = part.get("disturbances")
     spec = TuneSpec(tunables=parse_tunables(part["tunables"]), preset=part["preset"],
                     requirements=part["requirements"], objective=part["objective"],
                     models=args.models, dispersion=part["dispersion"], seed=args.seed,
                     disturbances=load_disturbances(dist) if dist else None,
-                    budget=args.budget, min_disk_margin=part.get("min_disk_margin", 0.0))
+                    budget=args.budget, min_disk_margin=part.get("min_disk_margin", 0.0),
+                    sigma0=args.sigma0)
     t0 = time.perf_counter()
 
     best = [float("inf")]
@@ -111,24 +127,23 @@ def main() -> None:
                 extra[f"{100 * L:g}%"] = {
                     label: dataclasses.asdict(validate(s_L, d, args.validation, args.seed + 1,
                                                        store, ex, f"validate-L{100 * L:g}-{label}"))
-                    for label, d in [("result", res.best), ("before", spec.base)] +
+                    for label, d in [("result", res.best)] +
                     [(c, get_preset(c)) for c in part["compare"]]}
         finally:
             store.close()
     s = summary(res)
     s["held_out_other_levels"] = extra
     s["wall_time_s"] = time.perf_counter() - t0
-    s["command"] = f"python analysis/tune_results.py --part {args.part} --budget {args.budget} " \
-                   f"--models {args.models} --validation {args.validation} --seed {args.seed}"
+    s["command"] = "python analysis/tune_results.py " + " ".join(sys.argv[1:])
     s["table"] = before_after_table(res)
     print(s["table"])
     for level, by in extra.items():
         print(f"held out at {level}: " + ", ".join(
             f"{k} {v['n_meeting']}/{v['n']}" for k, v in by.items()))
     res_dir = HERE / "results"
-    atomic_write_text(res_dir / f"tune_{args.part}.json", json.dumps(s, indent=2) + "\n")
-    atomic_write_text(res_dir / f"tune_{args.part}_preset.toml", preset_to_toml(res.best))
-    print(f"wrote {res_dir / f'tune_{args.part}.json'}")
+    atomic_write_text(res_dir / f"tune_{name}.json", json.dumps(s, indent=2) + "\n")
+    atomic_write_text(res_dir / f"tune_{name}_preset.toml", preset_to_toml(res.best))
+    print(f"wrote {res_dir / f'tune_{name}.json'}")
 
 
 if __name__ == "__main__":
