@@ -44,7 +44,7 @@ from hfvctl.trim import _participation, central_jacobian, trim_cruise
 
 __all__ = ["SERVO_TAU", "LocalStability", "proportional_part", "local_stability", "integral_part",
            "linear_loop", "integral_stability", "LoopMargins", "loop_margins", "design_margins",
-           "stability_report"]
+           "margin_loops", "stability_report"]
 
 #: The servo lag of ``hfvctl stability``'s reports and margins [s].
 SERVO_TAU = 0.03
@@ -331,5 +331,11 @@ def design_margins(preset: str | ControllerParams = "tuned", params: HFVParams |
                    servo_tau: float = SERVO_TAU) -> dict[str, LoopMargins]:
     """:func:`loop_margins` of every loop the design has: δe, Φ and (rate form) ḣ_cmd."""
     design = get_preset(preset) if isinstance(preset, str) else preset
-    loops = ("delta_e", "Phi", "h") if design.altitude_form == "rate" else ("delta_e", "Phi")
-    return {loop: loop_margins(design, loop, params, servo_tau=servo_tau) for loop in loops}
+    return {loop: loop_margins(design, loop, params, servo_tau=servo_tau)
+            for loop in margin_loops(design)}
+
+
+def margin_loops(design: ControllerParams) -> tuple[str, ...]:
+    """The loops :func:`design_margins` breaks: ḣ_cmd only in the rate form (the paper's
+    altitude form has no ḣ_cmd to break at)."""
+    return ("delta_e", "Phi", "h") if design.altitude_form == "rate" else ("delta_e", "Phi")

@@ -479,8 +479,9 @@ class TuneSpec:
 
     @property
     def _margin_loops(self) -> tuple[str, ...]:
-        return ("delta_e", "Phi", "h") if self.base.altitude_form == "rate" else \
-            ("delta_e", "Phi")
+        from hfvctl.stability import margin_loops
+
+        return margin_loops(self.base)
 
 
 def drawn_variates(dispersion: DispersionSpec, seed: int, index: int) -> tuple[float, ...]:
