@@ -43,7 +43,7 @@ import io
 import json
 import math
 import os
-from collections.abc import Callable, Iterable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from itertools import islice
 from pathlib import Path
@@ -53,7 +53,7 @@ import numpy as np
 from hfvctl import __version__, _toml
 from hfvctl._io import atomic_write_text
 from hfvctl.actuators import ACTUATOR_CASES
-from hfvctl.closedloop import BUILTIN_CONTROLLERS
+from hfvctl.closedloop import BUILTIN_CONTROLLERS, check_controller_kwargs
 from hfvctl.controllers import PRESETS, ControllerParams, preset_from_dict, preset_to_dict
 from hfvctl.disturbances import Disturbances
 from hfvctl.integrate import SolverSettings
@@ -135,6 +135,11 @@ class CampaignSpec:
     actuator_blocks: dict[str, str] | None = None
     """Actuators of your own, ``{"Phi" | "delta_e": "MODULE:FUNCTION"}`` (they run on the
     interconnect backend)."""
+    controller_kwargs: dict[str, dict[str, float | int | bool | str]] | None = None
+    """Keyword arguments of each controller factory of your own, ``{"MODULE:FUNCTION":
+    {name: value}}``: every run of that controller calls ``f(design_params, design_trim,
+    **kwargs)``; stored in ``campaign.toml`` (a ``[controller_kwargs."MODULE:FUNCTION"]``
+    table), so the campaign reruns."""
 
     def __post_init__(self) -> None:
         for name in ("n", "seed"):
@@ -151,6 +156,7 @@ class CampaignSpec:
                for s, b in blocks.items()):
             raise ValueError(f"actuator_blocks must map Phi / delta_e to 'MODULE:FUNCTION', got "
                              f"{blocks!r}")
+        object.__setattr__(self, "controller_kwargs", self._checked_kwargs())
         if not (isinstance(self.preset, ControllerParams) or self.preset in PRESETS):
             raise ValueError(f"unknown preset {self.preset!r}; expected one of {tuple(PRESETS)} "
                              "or a ControllerParams")
@@ -173,6 +179,21 @@ class CampaignSpec:
             raise ValueError(f"CampaignSpec.sample_rate must be positive and finite, got {r!r}")
         # the run's own bound on horizon x rate (what one run holds in memory), before any run
         Scenario(t_final=float(t), sample_rate=float(r))
+
+    def _checked_kwargs(self) -> dict | None:
+        kwargs = self.controller_kwargs or {}
+        if not isinstance(kwargs, Mapping):
+            raise ValueError("controller_kwargs must map MODULE:FUNCTION to a table of "
+                             f"keyword arguments, got {type(kwargs).__name__}")
+        out = {}
+        for controller, table in kwargs.items():
+            if controller not in self.controllers:
+                raise ValueError(f"controller_kwargs for {controller!r}, which the campaign "
+                                 f"does not run (controllers {list(self.controllers)})")
+            checked = check_controller_kwargs(table, controller)
+            if checked:
+                out[controller] = checked
+        return out or None
 
     @property
     def n_tasks(self) -> int:
@@ -248,7 +269,8 @@ class CampaignSpec:
                         actuator_overrides=sample.actuators or None,
                         disturbances=self.disturbances, seed=noise_seed,
                         actuator_blocks=dict(self.actuator_blocks) if self.actuator_blocks
-                        else None)
+                        else None,
+                        controller_kwargs=(self.controller_kwargs or {}).get(controller))
 
     def to_dict(self) -> dict:
         """Plain data (what ``campaign.toml`` holds, less the version)."""
@@ -265,6 +287,8 @@ class CampaignSpec:
             d["solver"]["max_step"] = self.solver.max_step
         if self.actuator_blocks:
             d["actuator_blocks"] = dict(self.actuator_blocks)
+        if self.controller_kwargs:  # absent when none: older campaign.toml files still match
+            d["controller_kwargs"] = {c: dict(kw) for c, kw in self.controller_kwargs.items()}
         return d
 
     def to_toml(self) -> str:

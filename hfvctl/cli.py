@@ -48,6 +48,36 @@ def _positive_float(text: str) -> float:
     return value
 
 
+def _kwarg(text: str) -> tuple[str, object]:
+    """``--controller-kwarg NAME=VALUE``: VALUE read as a TOML value (``0.5``, ``true``,
+    ``"text"``), else kept as text."""
+    from hfvctl import _toml
+
+    name, sep, value = text.partition("=")
+    name = name.strip()
+    if not sep or not name.isidentifier() or not value.strip():
+        raise argparse.ArgumentTypeError(f"expected NAME=VALUE, got {text!r}")
+    try:
+        return name, _toml.loads(f"v = {value.strip()}", "--controller-kwarg")["v"]
+    except ValueError:
+        return name, value.strip()
+
+
+def add_controller_kwarg(sp, extra: str = "") -> None:
+    """The ``--controller-kwarg NAME=VALUE`` flag (repeatable) on the parser ``sp``."""
+    sp.add_argument("--controller-kwarg", type=_kwarg, action="append", metavar="NAME=VALUE",
+                    help="a keyword argument of your MODULE:FUNCTION factory, f(design_params, "
+                         "design_trim, NAME=VALUE); VALUE a number, true/false or text; repeat"
+                         + extra)
+
+
+def _controller_kwargs(args, base=None) -> dict | None:
+    """The factory's keyword arguments: ``base`` (a scenario file's), then the flags."""
+    kwargs = dict(base or {})
+    kwargs.update(args.controller_kwarg or ())
+    return kwargs or None
+
+
 def _preset(text: str):
     """``--preset NAME|FILE.toml``: the name, or the file's design (validated here, so a bad
     file stops the command before anything is written)."""
@@ -362,6 +392,8 @@ def _scenario(args):
     blocks = _actuator_blocks(args, base.actuator_blocks)
     if blocks:
         changes["actuator_blocks"] = blocks
+    if args.controller_kwarg:
+        changes["controller_kwargs"] = _controller_kwargs(args, base.controller_kwargs)
     scenario = dataclasses.replace(base, **changes)
     if args.scenario:
         _refuse_code_from_file(scenario, args)
@@ -556,7 +588,23 @@ def _campaign_spec(args, dispersion):
                         dispersion=dispersion, disturbances=_disturbances(args),
                         t_final=args.t_final, sample_rate=args.sample_rate,
                         solver=_solver(args),
-                        design_model=args.design_model, actuator_blocks=_actuator_blocks(args))
+                        design_model=args.design_model, actuator_blocks=_actuator_blocks(args),
+                        controller_kwargs=_factory_kwargs(args, args.controllers))
+
+
+def _factory_kwargs(args, controllers) -> dict | None:
+    """``--controller-kwarg`` flags for the one MODULE:FUNCTION among ``controllers``."""
+    kwargs = _controller_kwargs(args)
+    if kwargs is None:
+        return None
+    if isinstance(controllers, str):
+        controllers = [c.strip() for c in controllers.split(",") if c.strip()]
+    own = [c for c in controllers if ":" in c]
+    if len(own) != 1:
+        raise ValueError(f"--controller-kwarg {next(iter(kwargs))}=... is a keyword argument "
+                         "of a factory of your own: name exactly one MODULE:FUNCTION in "
+                         f"--controllers, got {list(controllers)}")
+    return {own[0]: kwargs}
 
 
 def cmd_campaign(args) -> int:
@@ -734,6 +782,7 @@ def _parser() -> argparse.ArgumentParser:
     sp.add_argument("--require", action="append", metavar="REQUIREMENT",
                     help="report this requirement's robustness in metrics.json (as "
                          "`hfvctl worstcase --require`); repeat for several")
+    add_controller_kwarg(sp)
     sp.add_argument("--allow-code", action="store_true",
                     help="let the --scenario file's MODULE:FUNCTION blocks be imported and run "
                          "(refused otherwise, unless given as --controller/--actuator-* too)")
@@ -747,6 +796,7 @@ def _parser() -> argparse.ArgumentParser:
     sp.add_argument("--cases", default="hysteresis", help="comma-separated actuator cases")
     sp.add_argument("--controllers", default="aatc,catc",
                     help="comma-separated: aatc, catc, lqr, MODULE:FUNCTION")
+    add_controller_kwarg(sp)
     sp.add_argument("--dispersion", default="10%", metavar="LEVEL|FILE",
                     help="SPEC 9 groups at a level ('10%%') or a TOML file")
     sp.add_argument("--sweep", metavar="LEVELS", help="levels in percent, e.g. 0,5,10,20")

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import functools
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 
 import control as ct
@@ -36,7 +37,7 @@ from hfvctl.reference import FilterParams, reference_filter
 
 __all__ = ["ClosedLoopSpec", "build_closed_loop", "EXTERNAL_INPUTS", "CLOSED_LOOP_OUTPUTS",
            "OUTPUT_UNITS", "BUILTIN_CONTROLLERS", "CONTROLLER_SIGNALS", "tracking_errors",
-           "resolve_block", "is_custom_controller"]
+           "resolve_block", "is_custom_controller", "check_controller_kwargs"]
 
 #: External inputs of the closed loop: commands and plant disturbances.
 EXTERNAL_INPUTS = ("V_c", "h_c") + DISTURBANCE_NAMES
@@ -94,21 +95,58 @@ def _import(target: str):
         raise ValueError(f"module {module!r} has no {attr!r} (from {target!r})") from None
 
 
+def check_controller_kwargs(kwargs, controller) -> dict | None:
+    """``kwargs`` as a plain dict of a factory's keyword arguments, or ``None`` if empty.
+
+    Names are Python identifiers; values are finite numbers, booleans or
+    strings (what a TOML file and a campaign row hold, so that a run with
+    them reruns). Only a factory of your own takes them: ``aatc``, ``catc``
+    and ``lqr`` have presets or their own design instead. Raises ``ValueError`` naming the bad
+    name or value.
+    """
+    if not kwargs:
+        return None
+    if not isinstance(kwargs, Mapping):
+        raise ValueError(f"controller_kwargs must be a table of NAME = value, got "
+                         f"{type(kwargs).__name__}")
+    if isinstance(controller, str) and controller in BUILTIN_CONTROLLERS:
+        raise ValueError(f"controller_kwargs {sorted(kwargs)} are keyword arguments of a "
+                         f"factory of your own (MODULE:FUNCTION); {controller!r} takes none")
+    out = {}
+    for name, v in kwargs.items():
+        if not (isinstance(name, str) and name.isidentifier()):
+            raise ValueError(f"controller_kwargs: {name!r} is not a keyword argument name")
+        if isinstance(v, (np.bool_, np.integer, np.floating)):
+            v = v.item()
+        if isinstance(v, float) and not math.isfinite(v):
+            raise ValueError(f"controller_kwargs: {name} must be finite, got {v!r}")
+        if not isinstance(v, (bool, int, float, str)):
+            raise ValueError(f"controller_kwargs: {name} = {v!r}; a value is a number, a "
+                             "boolean or a string")
+        out[name] = v
+    return out
+
+
 def resolve_block(block, args: tuple, what: str, inputs: tuple[str, ...],
-                  outputs: tuple[str, ...]) -> ct.InputOutputSystem:
-    """A python-control system from a system, a factory ``f(*args)`` or ``"MODULE:FUNCTION"``.
+                  outputs: tuple[str, ...], kwargs: Mapping | None = None
+                  ) -> ct.InputOutputSystem:
+    """A python-control system from a system, a factory ``f(*args, **kwargs)`` or
+    ``"MODULE:FUNCTION"``.
 
     Checks that the system's inputs are among ``inputs`` and that its outputs
     include ``outputs``; raises ``ValueError`` naming what is wrong.
     """
     label = block if isinstance(block, str) else getattr(block, "__name__", type(block).__name__)
     obj = _import(block) if isinstance(block, str) else block
+    if kwargs and isinstance(obj, ct.InputOutputSystem):
+        raise ValueError(f"{what} {label!r} is a system, not a factory: it takes no keyword "
+                         f"arguments (got {sorted(kwargs)})")
     if not isinstance(obj, ct.InputOutputSystem):
         if not callable(obj):
             raise ValueError(f"{what} {label!r} is neither a python-control system nor a "
                              "factory that returns one")
         try:
-            obj = obj(*args)
+            obj = obj(*args, **(kwargs or {}))
         except Exception as exc:
             raise ValueError(f"{what} factory {label!r} raised {type(exc).__name__}: "
                              f"{exc}") from None
@@ -136,7 +174,8 @@ class ClosedLoopSpec:
         ``aatc``, ``catc`` (the paper's law, :mod:`hfvctl.controllers`),
         ``lqr`` (:mod:`hfvctl.lqr`), or a block of your own: a python-control
         system, a factory ``f(design_params, design_trim) -> system``, or
-        ``"MODULE:FUNCTION"`` naming either. Its inputs may be any of
+        ``"MODULE:FUNCTION"`` naming either (a factory may take keyword
+        arguments: ``controller_kwargs``). Its inputs may be any of
         :data:`CONTROLLER_SIGNALS`, its outputs must include ``Phi_cmd`` and
         ``delta_e_cmd``; its states start at zero. The loop computes
         ``e_V``, ``e_h`` itself (:func:`tracking_errors`).
@@ -171,6 +210,10 @@ class ClosedLoopSpec:
         ``delta_e``: a system, a factory ``f(signal) -> system`` or
         ``"MODULE:FUNCTION"``, with input ``<signal>_cmd`` and output
         ``<signal>``; its states start at the first command.
+    controller_kwargs : dict, optional
+        Keyword arguments of a controller factory of your own:
+        ``f(design_params, design_trim, **controller_kwargs)`` (numbers,
+        booleans, strings: :func:`check_controller_kwargs`).
     """
 
     controller: str = "aatc"
@@ -186,6 +229,7 @@ class ClosedLoopSpec:
     design_params: HFVParams | None = None
     actuator_overrides: dict[str, dict[str, float]] | None = field(default=None, compare=False)
     actuator_blocks: dict[str, object] | None = field(default=None, compare=False)
+    controller_kwargs: dict[str, float | int | bool | str] | None = None
 
     def __post_init__(self) -> None:
         c = self.controller
@@ -195,6 +239,8 @@ class ClosedLoopSpec:
         if not (isinstance(c, (str, ct.InputOutputSystem)) or callable(c)):
             raise ValueError(f"controller must be a name, a python-control system or a "
                              f"factory, got {type(c).__name__}")
+        object.__setattr__(self, "controller_kwargs",
+                           check_controller_kwargs(self.controller_kwargs, c))
         unknown = set(self.actuator_blocks or {}) - set(_SIGNALS)
         if unknown:
             raise ValueError(f"actuator_blocks for unknown signal(s) {sorted(unknown)}; "
@@ -261,7 +307,8 @@ class ClosedLoopSpec:
                                              self.design_trim))
         else:
             sys = resolve_block(c, (self.controller_model, self.design_trim), "controller",
-                                CONTROLLER_SIGNALS, REQUIRED_CONTROLLER_OUTPUTS)
+                                CONTROLLER_SIGNALS, REQUIRED_CONTROLLER_OUTPUTS,
+                                self.controller_kwargs)
         # the loop computes e_V, e_h itself; a block's own ones are kept as controller_e_*
         renamed = [f"controller_{n}" if n in ("e_V", "e_h") else n for n in sys.output_labels]
         sys = sys.copy("controller")

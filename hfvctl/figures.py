@@ -377,7 +377,7 @@ def figure_tune(result):
     plot_tune_violation(a, history)
     obj = result.spec.objective_spec
     plot_tune_objective(b, history, obj.maximize, obj.text)
-    a.set_title(f"tune of {result.spec.base.name}: {len(history)} candidates × "
+    a.set_title(f"tune of {result.spec.label}: {len(history)} candidates × "
                 f"{result.spec.n_models} models", fontsize=9)
     return fig
 

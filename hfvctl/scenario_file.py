@@ -4,7 +4,9 @@
 ``hfvctl simulate --scenario DIR/scenario.toml`` reproduces the run to the
 last digit (floats are written in their shortest round-trip form). A block
 of your own travels as its ``"MODULE:FUNCTION"`` name; a Python object
-cannot be written. A named preset is written as its name (``preset =
+cannot be written; the keyword arguments a factory of your own is called
+with are a ``[controller_kwargs]`` table (values only: the file names no
+code beyond the controller's own name). A named preset is written as its name (``preset =
 "robust"``); a design used as a preset (``--preset FILE.toml``) as its
 contents, a ``[preset]`` table with a table per stage (never a path).
 
@@ -42,7 +44,7 @@ __all__ = ["scenario_to_dict", "scenario_from_dict", "scenario_to_toml", "scenar
 _SCALARS = ("case", "controller", "preset", "t_final", "V_c", "h_c", "V0", "h0", "d_V",
             "d_gamma", "d_Q", "sample_rate", "servo_tau", "seed")
 _TABLES = ("solver", "envelope", "params", "design_params", "design", "actuator_overrides",
-           "actuator_blocks", "disturbances")
+           "actuator_blocks", "disturbances", "controller_kwargs")
 
 
 def _named(value, what: str) -> str:
@@ -75,6 +77,8 @@ def scenario_to_dict(sc: Scenario) -> dict:
                                 for s, b in sc.actuator_blocks.items()}
     if sc.disturbances is not None:
         d["disturbances"] = sc.disturbances.to_dict()
+    if sc.controller_kwargs:
+        d["controller_kwargs"] = dict(sc.controller_kwargs)
     return d
 
 
@@ -105,6 +109,8 @@ def scenario_from_dict(data: dict, source: str = "scenario") -> Scenario:
         kw["design"] = preset_from_dict(data["design"], f"{source}: [design]")
     build("actuator_overrides", lambda t: {s: dict(f) for s, f in t.items()})
     build("actuator_blocks", dict)
+    if "controller_kwargs" in data:
+        kw["controller_kwargs"] = data["controller_kwargs"]
     build("disturbances", lambda t: Disturbances.from_dict(t, f"{source} [disturbances]"))
     try:
         return Scenario(**kw)

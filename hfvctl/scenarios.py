@@ -40,7 +40,7 @@ import control as ct
 import numpy as np
 
 from hfvctl.actuators import ACTUATOR_CASES
-from hfvctl.closedloop import BUILTIN_CONTROLLERS, ClosedLoopSpec
+from hfvctl.closedloop import BUILTIN_CONTROLLERS, ClosedLoopSpec, check_controller_kwargs
 from hfvctl.controllers import CONTROLLERS as PRESET_CONTROLLERS
 from hfvctl.controllers import PRESETS, ControllerParams
 from hfvctl.disturbances import Disturbances
@@ -131,6 +131,11 @@ class Scenario:
     actuator_blocks : dict, optional
         ``{"Phi" | "delta_e": block}``: actuators of your own (system, factory
         ``f(signal)`` or ``"MODULE:FUNCTION"``) in place of the case's.
+    controller_kwargs : dict, optional
+        Keyword arguments of a controller factory of your own,
+        ``f(design_params, design_trim, **controller_kwargs)``: numbers,
+        booleans or strings, written to the scenario file so that the run
+        reruns (:func:`~hfvctl.closedloop.check_controller_kwargs`).
     """
 
     case: str = "ideal"
@@ -155,6 +160,7 @@ class Scenario:
     disturbances: Disturbances | None = None
     seed: int = 0
     actuator_blocks: dict[str, object] | None = field(default=None, compare=False)
+    controller_kwargs: dict[str, float | int | bool | str] | None = None
 
     def __post_init__(self) -> None:
         if self.case not in ACTUATOR_CASES:
@@ -163,6 +169,8 @@ class Scenario:
         if isinstance(c, str) and c not in BUILTIN_CONTROLLERS and ":" not in c:
             raise ValueError(f"unknown controller {c!r}; expected one of {BUILTIN_CONTROLLERS} "
                              "or MODULE:FUNCTION")
+        object.__setattr__(self, "controller_kwargs",
+                           check_controller_kwargs(self.controller_kwargs, c))
         if not (isinstance(self.preset, ControllerParams) or self.design is not None
                 or self.preset in PRESETS):
             raise ValueError(f"unknown preset {self.preset!r}; expected one of "
@@ -225,7 +233,8 @@ class Scenario:
                               self.V0, self.h0, servo_tau=self.servo_tau,
                               design_params=self.design_params,
                               actuator_overrides=self.actuator_overrides,
-                              actuator_blocks=self.actuator_blocks)
+                              actuator_blocks=self.actuator_blocks,
+                              controller_kwargs=self.controller_kwargs)
 
     def replace(self, **changes) -> Scenario:
         """Copy with fields changed."""

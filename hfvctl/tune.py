@@ -1,7 +1,8 @@
 """Tune a controller against requirements over many plant models (SPEC 11, "Tuning").
 
 A simulation-based tuner in the spirit of MATLAB's ``systune`` over an array of
-models: tunable fields of a preset with ranges, a model set (the nominal
+models: tunable fields of a preset with ranges (or ``kw.NAME``, the keyword
+arguments of a controller factory of your own, :class:`FactoryDesign`), a model set (the nominal
 model, N dispersed samples at a level, optional worst samples found by
 :mod:`hfvctl.worstcase`, optional disturbance profiles applied to every model),
 hard requirements that must hold on every model (``envelope``, ``no
@@ -58,6 +59,7 @@ import numpy as np
 from hfvctl import __version__, _toml
 from hfvctl.actuators import ACTUATOR_CASES
 from hfvctl.campaign import CampaignSpec, Executor, run_keyed, sample_record, spec_toml
+from hfvctl.closedloop import check_controller_kwargs
 from hfvctl.controllers import (
     STAGES,
     ControllerParams,
@@ -73,9 +75,11 @@ from hfvctl.uncertainty import (
     sample_generator,
 )
 
-__all__ = ["Tunable", "parse_tunables", "load_tunables", "tunables_to_toml", "TuneSpec",
+__all__ = ["Tunable", "FactoryDesign", "design_to_dict", "parse_tunables", "load_tunables",
+           "tunables_to_toml", "TuneSpec",
            "Objective", "parse_objective", "TuneResult", "tune", "validate", "evaluate_model",
-           "worst_variates", "INFEASIBLE", "UNFINISHED", "model_violation", "OPTIMISERS"]
+           "worst_variates", "nominal_scenario", "INFEASIBLE", "UNFINISHED", "model_violation",
+           "OPTIMISERS"]
 
 #: Cost offset of a candidate that misses a hard requirement on some model: above any
 #: feasible objective (the objectives are errors in ft, ft/s or robustness, far below).
@@ -88,6 +92,8 @@ OPTIMISERS = ("cma", "random")
 _SCALES = ("lin", "log")
 _STAGE_NUMERIC = ("k", "varsigma", "r", "c", "error_scale", "iota_floor", "Nhat0", "ki")
 _TOP_NUMERIC = ("iota_num", "iota_offset", "iota0")
+#: Prefix of a tunable keyword argument of a factory of your own (``kw.gain``).
+KW = "kw"
 
 
 # ------------------------------------------------------------------ tunables
@@ -97,8 +103,9 @@ class Tunable:
     """One tunable field of a preset and its range."""
 
     field: str
-    """``STAGE.FIELD`` (``h.k``, ``V.ki``, ``Q.iota_floor``) or a top-level numeric field
-    (``iota_num``, ``iota_offset``, ``iota0``)."""
+    """``STAGE.FIELD`` (``h.k``, ``V.ki``, ``Q.iota_floor``), a top-level numeric field
+    (``iota_num``, ``iota_offset``, ``iota0``), or ``kw.NAME``: keyword argument ``NAME``
+    of a controller factory of your own (:class:`FactoryDesign`)."""
     low: float
     """Lower bound [the field's unit]."""
     high: float
@@ -109,10 +116,11 @@ class Tunable:
     def __post_init__(self) -> None:
         stage, _, name = self.field.partition(".")
         if not ((stage in STAGES and name in _STAGE_NUMERIC) or
-                (not name and stage in _TOP_NUMERIC)):
+                (not name and stage in _TOP_NUMERIC) or (stage == KW and name.isidentifier())):
             raise ValueError(f"unknown tunable field {self.field!r}; expected STAGE.FIELD with "
-                             f"STAGE in {list(STAGES)} and FIELD in {list(_STAGE_NUMERIC)}, or "
-                             f"one of {list(_TOP_NUMERIC)}")
+                             f"STAGE in {list(STAGES)} and FIELD in {list(_STAGE_NUMERIC)}, "
+                             f"one of {list(_TOP_NUMERIC)}, or kw.NAME (a keyword argument of "
+                             "a factory of your own)")
         for name in ("low", "high"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
@@ -144,15 +152,54 @@ class Tunable:
                 (math.log10(self.high) - math.log10(self.low))
         return (value - self.low) / (self.high - self.low)
 
-    def get(self, design: ControllerParams) -> float:
-        """The field's value in ``design``."""
+    @property
+    def keyword(self) -> str | None:
+        """``NAME`` of a ``kw.NAME`` tunable, else ``None``."""
+        stage, _, name = self.field.partition(".")
+        return name if stage == KW else None
+
+    def get(self, design: ControllerParams | FactoryDesign) -> float:
+        """The field's value in ``design`` (NaN if the design has no such field: a preset
+        compared with a tune of a factory's keyword arguments)."""
+        if isinstance(design, FactoryDesign) or self.keyword is not None:
+            v = design.kwargs.get(self.keyword) if isinstance(design, FactoryDesign) and \
+                self.keyword is not None else None
+            numeric = isinstance(v, (int, float)) and not isinstance(v, bool)
+            return float(v) if numeric else math.nan
         stage, _, name = self.field.partition(".")
         return float(getattr(getattr(design, stage), name) if name else getattr(design, stage))
 
 
+@dataclass(frozen=True)
+class FactoryDesign:
+    """A candidate of a tune over a factory's keyword arguments: the factory
+    ``f(design_params, design_trim, **kwargs)`` named ``controller``, and its ``kwargs``."""
+
+    controller: str
+    """``MODULE:FUNCTION`` of the factory."""
+    kwargs: dict
+    """Its keyword arguments (numbers, booleans, strings)."""
+    name: str = "tuned"
+    """A label (``base``, ``MODULE:FUNCTION-tune3``)."""
+
+    def to_dict(self) -> dict:
+        """Plain data: what a store keeps and ``tune.json`` reports."""
+        return {"controller": self.controller, "controller_kwargs": dict(self.kwargs)}
+
+
+#: A candidate design: a preset of ``aatc``/``catc``, or a factory with keyword arguments.
+Design = ControllerParams | FactoryDesign
+
+
+def design_to_dict(design: Design) -> dict:
+    """A candidate as plain data: a preset's fields, or a factory and its keyword arguments."""
+    return design.to_dict() if isinstance(design, FactoryDesign) else preset_to_dict(design)
+
+
 def parse_tunables(data: Mapping, source: str = "tunables") -> tuple[Tunable, ...]:
     """Tunables from a TOML table: ``h.k = [0.05, 2.0, "log"]`` (dotted keys, i.e. a table
-    per stage) or ``iota0 = [0.01, 1.0]``; the scale defaults to ``lin``.
+    per stage), ``iota0 = [0.01, 1.0]`` or ``kw.gain = [0.1, 10.0, "log"]`` (a keyword
+    argument of a factory of your own); the scale defaults to ``lin``.
 
     A range that is not ``[low, high]`` or ``[low, high, scale]``, an unknown field,
     ``low >= high`` or a log range through 0 raise a ``ValueError`` naming ``source``.
@@ -162,9 +209,9 @@ def parse_tunables(data: Mapping, source: str = "tunables") -> tuple[Tunable, ..
     items: list[tuple[str, object]] = []
     for key, value in data.items():
         if isinstance(value, Mapping):
-            if key not in STAGES:
+            if key not in STAGES and key != KW:
                 raise ValueError(f"{source}: unknown stage [{key}]; expected one of "
-                                 f"{list(STAGES)}")
+                                 f"{list(STAGES)}, or [kw] (a factory's keyword arguments)")
             items += [(f"{key}.{name}", v) for name, v in value.items()]
         else:
             items.append((key, value))
@@ -194,9 +241,13 @@ def tunables_to_toml(tunables: Sequence[Tunable]) -> str:
     return "".join(f'{t.field} = [{t.low!r}, {t.high!r}, "{t.scale}"]\n' for t in tunables)
 
 
-def apply_values(base: ControllerParams, tunables: Sequence[Tunable],
-                 values: Sequence[float], name: str = "tuned") -> ControllerParams:
+def apply_values(base: ControllerParams | FactoryDesign, tunables: Sequence[Tunable],
+                 values: Sequence[float], name: str = "tuned"
+                 ) -> ControllerParams | FactoryDesign:
     """``base`` with each tunable field set to its value (validated as a preset)."""
+    if isinstance(base, FactoryDesign):
+        return FactoryDesign(base.controller, {**base.kwargs, **{
+            t.keyword: float(v) for t, v in zip(tunables, values)}}, name)
     changes = {}
     for t, v in zip(tunables, values):
         stage, _, fname = t.field.partition(".")
@@ -278,9 +329,12 @@ class TuneSpec:
     tunables: tuple[Tunable, ...]
     """The fields searched and their ranges."""
     preset: str | ControllerParams = "tuned"
-    """The base design: the start point, and every field not tuned."""
+    """The base design: the start point, and every field not tuned (of ``aatc``/``catc``)."""
     controller: str = "aatc"
-    """``aatc`` (the design itself) or ``catc`` (:func:`hfvctl.controllers.catc` of it)."""
+    """``aatc`` (the design itself), ``catc`` (:func:`hfvctl.controllers.catc` of it), or
+    ``MODULE:FUNCTION``: a factory of your own ``f(design_params, design_trim, **kwargs)``
+    whose ``kw.NAME`` tunables are searched (its blocks are traced and compiled like the
+    built-ins, :mod:`hfvctl.tracing`)."""
     case: str = "hysteresis"
     """Actuator case of every model."""
     requirements: tuple[str, ...] = ("envelope", "no chattering")
@@ -324,6 +378,10 @@ class TuneSpec:
     α = 0.6 guarantees gains 0.54-1.86 and ±33° at once. Computed once per candidate on
     the nominal model's worker and counted in that model's ρ (``rho_margin``), so the
     simulations' ranking and the margin share one cost (``systune``'s margin goal)."""
+    controller_kwargs: dict | None = None
+    """A factory's keyword arguments that are not tuned, and the start value of those that
+    are (a ``kw.NAME`` tunable without one starts at the centre of its range: the
+    geometric centre of a log range)."""
 
     def __post_init__(self) -> None:
         for name, low in (("models", 0), ("seed", 0), ("budget", 1)):
@@ -340,9 +398,22 @@ class TuneSpec:
         object.__setattr__(self, "tunables", tun)
         if self.case not in ACTUATOR_CASES:
             raise ValueError(f"unknown case {self.case!r}; expected one of {ACTUATOR_CASES}")
-        if self.controller not in ("aatc", "catc"):
+        own = ":" in self.controller
+        if not own and self.controller not in ("aatc", "catc"):
             raise ValueError(f"unknown controller {self.controller!r}; a tune adjusts a preset "
-                             "of aatc or catc")
+                             "of aatc or catc, or the keyword arguments of a factory of your own "
+                             "(MODULE:FUNCTION)")
+        kw = [t.field for t in tun if t.keyword is not None]
+        if own and len(kw) != len(tun):
+            raise ValueError(f"controller {self.controller!r} is a factory of your own: its "
+                             f"tunables are its keyword arguments kw.NAME, got "
+                             f"{[n for n in names if n not in kw]}")
+        if not own and kw:
+            raise ValueError(f"tunables {kw} are keyword arguments of a factory of your own; "
+                             f"controller {self.controller!r} has a preset (pass "
+                             "--controller MODULE:FUNCTION)")
+        object.__setattr__(self, "controller_kwargs",
+                           check_controller_kwargs(self.controller_kwargs, self.controller))
         if isinstance(self.requirements, str):
             object.__setattr__(self, "requirements", (self.requirements,))
         if not self.requirements:
@@ -358,7 +429,7 @@ class TuneSpec:
         if isinstance(dm, bool) or not isinstance(dm, (int, float)) or not 0.0 <= dm < 2.0:
             raise ValueError(f"min_disk_margin must be a number in [0, 2) (a symmetric disk "
                              f"margin; 0: none), got {dm!r}")
-        if dm > 0.0 and self.controller != "aatc":
+        if dm > 0.0 and self.controller != "aatc":  # also refuses a factory of your own
             raise ValueError("min_disk_margin needs controller 'aatc': the margins are those "
                              "of the design's linear part (hfvctl stability)")
         object.__setattr__(self, "min_disk_margin", float(dm))
@@ -373,14 +444,19 @@ class TuneSpec:
                 raise ValueError(f"a worst sample needs {n_disp} finite variates (one per "
                                  f"dispersion), got {len(z)}")
         object.__setattr__(self, "worst", worst)
-        self.base  # noqa: B018 - the preset exists
+        self.base_preset  # noqa: B018 - the preset exists
         base = self.base
         for t in tun:
             v = t.get(base)
+            if not isinstance(v, float) or not math.isfinite(v):
+                raise ValueError(f"tunable {t.field}: the start value "
+                                 f"{(self.controller_kwargs or {}).get(t.keyword)!r} is not a "
+                                 "number")
             if not t.low <= v <= t.high:
                 raise ValueError(f"tunable {t.field}: the base preset's value {v:g} lies outside"
                                  f" [{t.low:g}, {t.high:g}]; the tune starts there")
         self.campaign(self.seed)  # noqa: B018 - validates every campaign field
+        self.graph_per_candidate  # noqa: B018 - builds the factory's block: its errors now
         object.__setattr__(self, "requirements", tuple(r.text for r in self.reqs))
         obj = self.objective_spec
         if obj.metric.endswith("_after_20s") and self.t_final <= 20.0:
@@ -388,9 +464,48 @@ class TuneSpec:
                              f"beyond 20 s, got t_final = {self.t_final:g} s")
 
     @cached_property
-    def base(self) -> ControllerParams:
-        """The base design (a name's preset, or the design given)."""
+    def base_preset(self) -> ControllerParams:
+        """The preset (a name's, or the design given): the base design of ``aatc``/``catc``,
+        the fields of every preset compared with a factory of your own."""
         return get_preset(self.preset, "aatc")
+
+    @cached_property
+    def base(self) -> ControllerParams | FactoryDesign:
+        """The base design, candidate 0: the preset, or the factory with
+        ``controller_kwargs`` (a tuned keyword argument it lacks at its range's centre)."""
+        if ":" not in self.controller:
+            return self.base_preset
+        kwargs = dict(self.controller_kwargs or {})
+        for t in self.tunables:
+            kwargs.setdefault(t.keyword, t.value(0.5))
+        return FactoryDesign(self.controller, kwargs, "base")
+
+    @cached_property
+    def graph_per_candidate(self) -> bool:
+        """True for a factory whose traced graph changes with its keyword arguments (values
+        closed over rather than kept in the block's ``params``, README "tracing contract"):
+        each candidate then compiles a loop of its own, so its runs decide alone whether
+        machine code pays (:data:`hfvctl.campaign.JIT_MIN_SAMPLES`). Found by building the
+        block at two candidates (its errors surface here, before anything runs)."""
+        if not isinstance(self.base, FactoryDesign):
+            return False
+        from hfvctl.closedloop import ClosedLoopSpec
+        from hfvctl.params import HFVParams
+        from hfvctl.tracing import structure_key
+
+        keys = set()
+        for u in (0.25, 0.75):
+            d = self.design([u] * len(self.tunables))
+            block = ClosedLoopSpec(controller=d.controller, controller_kwargs=d.kwargs,
+                                   actuators=self.case,
+                                   design_params=HFVParams()).controller_system
+            keys.add(structure_key(block))
+        return None in keys or len(keys) > 1
+
+    @property
+    def label(self) -> str:
+        """What is tuned, for titles: the preset's name or the factory's."""
+        return self.controller if ":" in self.controller else self.base_preset.name
 
     @cached_property
     def reqs(self) -> tuple[Requirement, ...]:
@@ -407,14 +522,23 @@ class TuneSpec:
         """Models per candidate: the nominal, the samples, the worst samples."""
         return 1 + self.models + len(self.worst)
 
-    def campaign(self, seed: int, design: str | ControllerParams | None = None,
+    def campaign(self, seed: int, design: str | ControllerParams | FactoryDesign | None = None,
                  n: int | None = None) -> CampaignSpec:
-        """The campaign whose run i is dispersed model i (of ``seed``), for ``design``."""
+        """The campaign whose run i is dispersed model i (of ``seed``), for ``design``: a
+        preset runs as ``controller`` (as ``aatc`` beside a factory of your own), a
+        :class:`FactoryDesign` as its factory with its keyword arguments."""
         # the run count decides whether workers compile their loops (JIT_MIN_SAMPLES)
         n = self.budget * self.n_models if n is None else n
+        design = self.base if design is None else design
+        if isinstance(design, FactoryDesign):
+            controller, preset = design.controller, self.base_preset
+            kwargs = {controller: design.kwargs} if design.kwargs else None
+        else:
+            controller = "aatc" if ":" in self.controller else self.controller
+            preset, kwargs = design, None
         return CampaignSpec(n=n, seed=seed, cases=(self.case,),
-                            controllers=(self.controller,),
-                            preset=self.base if design is None else design,
+                            controllers=(controller,), controller_kwargs=kwargs,
+                            preset=preset,
                             dispersion=self.dispersion, disturbances=self.disturbances,
                             t_final=self.t_final, sample_rate=self.sample_rate,
                             solver=self.solver, design_model=self.design_model)
@@ -433,7 +557,8 @@ class TuneSpec:
         """The base design's unit coordinates (the CMA-ES start point)."""
         return np.array([t.unit(t.get(self.base)) for t in self.tunables])
 
-    def design(self, u: Sequence[float], name: str = "tuned") -> ControllerParams:
+    def design(self, u: Sequence[float], name: str = "tuned"
+               ) -> ControllerParams | FactoryDesign:
         """The candidate at unit coordinates ``u``."""
         return apply_values(self.base, self.tunables, [t.value(x) for t, x in
                                                        zip(self.tunables, u)], name)
@@ -441,8 +566,8 @@ class TuneSpec:
     def to_dict(self) -> dict:
         """Plain data (what the store keeps to recognise the tune on a rerun)."""
         d = self.campaign(self.seed).to_dict()
-        for k in ("n", "cases", "controllers"):
-            d.pop(k)
+        for k in ("n", "cases", "controllers", "controller_kwargs"):
+            d.pop(k, None)
         d.update(tunables={t.field: [t.low, t.high, t.scale] for t in self.tunables},
                  controller=self.controller, case=self.case,
                  requirements=list(self.requirements), objective=self.objective,
@@ -450,7 +575,9 @@ class TuneSpec:
                  sigma0=self.sigma0, popsize=self.popsize or 0, optimiser=self.optimiser)
         if self.min_disk_margin > 0.0:  # absent when off: a stored tune is still recognised
             d["min_disk_margin"] = self.min_disk_margin
-        d["preset"] = preset_to_dict(self.base)
+        if self.controller_kwargs:
+            d["controller_kwargs"] = dict(self.controller_kwargs)
+        d["preset"] = preset_to_dict(self.base_preset)
         return d
 
     def to_toml(self) -> str:
@@ -481,7 +608,16 @@ class TuneSpec:
     def _margin_loops(self) -> tuple[str, ...]:
         from hfvctl.stability import margin_loops
 
-        return margin_loops(self.base)
+        return margin_loops(self.base_preset)
+
+
+def nominal_scenario(spec: TuneSpec, design: Design):
+    """The scenario of ``design`` on the tune's nominal model: what its nominal row ran
+    (:class:`hfvctl.scenarios.Scenario`, e.g. to write as a scenario file)."""
+    run_index, _, z = spec.model_set()[0]
+    campaign = spec.campaign(spec.seed, design)
+    return campaign.scenario(run_index, spec.case, campaign.controllers[0],
+                             spec.dispersion.sample_at(z, actuator_case=spec.case))
 
 
 def drawn_variates(dispersion: DispersionSpec, seed: int, index: int) -> tuple[float, ...]:
@@ -517,8 +653,10 @@ def evaluate_model(spec: TuneSpec, task) -> dict:
     values and the hard robustness. What a worker executes."""
     key, evaluation, design, seed, run_index, model, kind, z = task
     sample = spec.dispersion.sample_at(z, actuator_case=spec.case)
-    record = sample_record(spec.campaign(seed, design), (run_index, spec.case, spec.controller),
-                           sample)
+    # a graph per candidate serves only its models; a validation runs one design on all
+    campaign = spec.campaign(seed, design, spec.n_models if evaluation >= 0 and
+                             spec.graph_per_candidate else None)
+    record = sample_record(campaign, (run_index, spec.case, campaign.controllers[0]), sample)
     row = record["row"]
     rhos = [r.robustness(row) for r in spec.reqs]
     row.update(evaluation=evaluation, model=model, model_kind=kind)
@@ -551,11 +689,17 @@ def _margin_robustness(spec: TuneSpec, design: ControllerParams, row: dict) -> f
     return row["rho_margin"]
 
 
+def _same_value(stored, proposed: float) -> bool:
+    stored = _num(stored)
+    if math.isnan(stored) or math.isnan(proposed):  # a preset beside a factory: no such field
+        return math.isnan(stored) and math.isnan(proposed)
+    return math.isclose(stored, proposed, rel_tol=1e-12, abs_tol=0.0)
+
+
 def _same_design(spec: TuneSpec, row: dict, task) -> str | None:
     design, run_index, z = task[2], task[4], task[7]
     if row["run"] != run_index or any(
-            not math.isclose(row[f"x.{t.field}"], t.get(design), rel_tol=1e-12, abs_tol=0.0)
-            for t in spec.tunables):
+            not _same_value(row[f"x.{t.field}"], t.get(design)) for t in spec.tunables):
         return "has another design or model than this tune proposes"
     if any(not math.isclose(row[k], v, rel_tol=1e-12, abs_tol=1e-300)
            for k, v in spec.dispersion.sample_at(z, actuator_case=spec.case).columns().items()
@@ -623,7 +767,7 @@ class TuneResult:
     """A finished tune: each candidate's scores and rows, the best design."""
 
     spec: TuneSpec
-    designs: list[ControllerParams]
+    designs: list[Design]
     """Candidates in order (the base design first)."""
     scores: list[Scores]
     """Their scores on the training models."""
@@ -643,7 +787,7 @@ class TuneResult:
         return int(np.argmin(self.costs))
 
     @property
-    def best(self) -> ControllerParams:
+    def best(self) -> Design:
         """The tuned design."""
         return self.designs[self.best_index]
 
@@ -661,7 +805,7 @@ class TuneResult:
                 for i, s in enumerate(self.scores)]
 
 
-def _model_tasks(spec: TuneSpec, evaluation: int, design: ControllerParams) -> list[tuple]:
+def _model_tasks(spec: TuneSpec, evaluation: int, design: Design) -> list[tuple]:
     return [(evaluation * spec.n_models + m, evaluation, design, spec.seed, run, m, kind, z)
             for m, (run, kind, z) in enumerate(spec.model_set())]
 
@@ -674,7 +818,7 @@ class _Candidates:
                  progress: Callable[[int, int, Scores | None], None] | None) -> None:
         self.spec, self.store, self.study, self.executor = spec, store, study, executor
         self.progress = progress
-        self.designs: list[ControllerParams] = []
+        self.designs: list[Design] = []
         self.scores: list[Scores] = []
         self.ran = 0
 
@@ -683,12 +827,12 @@ class _Candidates:
         return self.spec.budget - len(self.designs)
 
     def __call__(self, points: Sequence[Sequence[float]],
-                 designs: Sequence[ControllerParams] | None = None) -> list[float]:
+                 designs: Sequence[Design] | None = None) -> list[float]:
         """Costs of the candidates at unit coordinates ``points`` (or of ``designs``)."""
         spec = self.spec
         start = len(self.designs)
         designs = list(designs) if designs is not None else \
-            [spec.design(u, name=f"{spec.base.name}-tune{start + k}")
+            [spec.design(u, name=f"{spec.label}-tune{start + k}")
              for k, u in enumerate(points)]
         designs = designs[:self.remaining]
         tasks = [t for k, d in enumerate(designs) for t in _model_tasks(spec, start + k, d)]
@@ -824,7 +968,7 @@ def _training_table(spec, result, others, store, executor) -> dict:
     return table
 
 
-def _open(store, spec: TuneSpec, study: str, kind: str, design: ControllerParams | None = None,
+def _open(store, spec: TuneSpec, study: str, kind: str, design: Design | None = None,
           extra: str = "") -> str:
     """Open ``study`` for ``spec`` (and ``design``), refusing a store that holds another."""
     import json
@@ -834,7 +978,7 @@ def _open(store, spec: TuneSpec, study: str, kind: str, design: ControllerParams
     text = "\n".join(line for line in spec.to_toml().splitlines()
                      if not line.startswith("budget = ")) + "\n"
     if design is not None:
-        text += "\n# design " + json.dumps(preset_to_dict(design), sort_keys=True) + "\n"
+        text += "\n# design " + json.dumps(design_to_dict(design), sort_keys=True) + "\n"
     text += extra
     have = store.study_spec(study)
     if have is not None and have[1] != text:
@@ -844,7 +988,7 @@ def _open(store, spec: TuneSpec, study: str, kind: str, design: ControllerParams
     return study
 
 
-def validate(spec: TuneSpec, design: ControllerParams, n: int, seed: int, store,
+def validate(spec: TuneSpec, design: Design, n: int, seed: int, store,
              executor: Executor, study: str) -> Scores:
     """``design`` on samples 0 … n − 1 of ``seed`` (run i of ``hfvctl campaign --seed
     SEED`` at the tune's level, case and controller), scored like a candidate."""
@@ -877,7 +1021,8 @@ def summary(result: TuneResult) -> dict:
         "ran_now": result.ran, "feasible": best.feasible, "tuned": result.values(),
         "before": result.values(0), "best": dataclasses.asdict(best),
         "tables": result.validation, "tune": spec.to_dict(),
-        "preset": preset_to_dict(result.best),
+        "preset" if isinstance(result.best, ControllerParams) else "design":
+            design_to_dict(result.best),
     })
 
 

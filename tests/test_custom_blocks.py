@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import signal
 import subprocess
 import sys
@@ -15,20 +14,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from userblocks import ENV
 
 from hfvctl.closedloop import ClosedLoopSpec
 from hfvctl.scenario_file import load_scenario, save_scenario, scenario_from_toml
 from hfvctl.scenarios import Scenario, run
 
-USER = str(Path(__file__).parent)          # holds the package ``userblocks``
 _CLI = [sys.executable, "-m", "hfvctl.cli"]
-_ENV = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [USER, os.environ.get(
-    "PYTHONPATH")]))}
-
-
-@pytest.fixture(autouse=True)
-def _userblocks_importable(monkeypatch):
-    monkeypatch.syspath_prepend(USER)
+_ENV = ENV  # the CLI subprocesses import userblocks
 
 
 @pytest.mark.parametrize("backend", ["compiled", "interconnect"])

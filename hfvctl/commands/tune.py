@@ -1,5 +1,5 @@
-"""``hfvctl tune``: tune a preset's fields against requirements over a model set
-(:mod:`hfvctl.tune`), validated on held-out samples."""
+"""``hfvctl tune``: tune a preset's fields (or a factory's keyword arguments) against
+requirements over a model set (:mod:`hfvctl.tune`), validated on held-out samples."""
 
 from __future__ import annotations
 
@@ -15,11 +15,13 @@ def add_parser(sub, run_options) -> None:
     """Register ``tune`` on the subparsers ``sub`` (``run_options``: the shared flags)."""
     from hfvctl.actuators import ACTUATOR_CASES
 
-    sp = sub.add_parser("tune", help="tune a preset against requirements over many models")
+    sp = sub.add_parser("tune", help="tune a preset (or your factory's keyword arguments) "
+                        "against requirements over many models")
     run_options(sp)
     sp.add_argument("--tunables", required=True, metavar="FILE",
                     help="TOML of ranges over preset fields, e.g. h.k = [0.05, 2.0, \"log\"], "
-                         "V.ki = [0, 40]")
+                         "V.ki = [0, 40], or over a factory's keyword arguments, "
+                         "kw.gain = [0.1, 10, \"log\"]")
     sp.add_argument("--require", action="append", metavar="REQUIREMENT",
                     help="a hard requirement on every model (as `hfvctl worstcase "
                          "--require`); repeat; default: 'envelope' and 'no chattering'")
@@ -37,7 +39,13 @@ def add_parser(sub, run_options) -> None:
     sp.add_argument("--worst", action="append", metavar="worstcase.json",
                     help="add a worst-case search's worst sample to the model set; repeat")
     sp.add_argument("--case", choices=list(ACTUATOR_CASES), default="hysteresis")
-    sp.add_argument("--controller", choices=["aatc", "catc"], default="aatc")
+    sp.add_argument("--controller", default="aatc", metavar="aatc|catc|MODULE:FUNCTION",
+                    help="the preset's law, or a factory of your own f(design_params, "
+                         "design_trim, **kwargs) whose kw.NAME tunables are searched")
+    from hfvctl.cli import add_controller_kwarg
+
+    add_controller_kwarg(sp, "; fixed, or the start of a kw.NAME tunable (default: the "
+                             "centre of its range)")
     sp.add_argument("--disturbance", metavar="FILE",
                     help="disturbance profiles (TOML) applied to every model")
     sp.add_argument("--design-model", choices=["nominal", "truth"], default="nominal")
@@ -82,7 +90,8 @@ def _spec(args):
                     sample_rate=args.sample_rate, solver=_solver(args),
                     design_model=args.design_model, budget=args.budget, sigma0=args.sigma0,
                     popsize=args.popsize, optimiser=args.optimiser,
-                    min_disk_margin=args.min_disk_margin)
+                    min_disk_margin=args.min_disk_margin,
+                    controller_kwargs=dict(args.controller_kwarg or ()) or None)
 
 
 class _Progress:
@@ -106,8 +115,9 @@ def cmd_tune(args) -> int:
     from hfvctl._io import atomic_write_text
     from hfvctl.cli import EXIT_INTERRUPTED, _preset, _write_json
     from hfvctl.controllers import preset_to_toml
+    from hfvctl.scenario_file import save_scenario
     from hfvctl.stability import stability_report
-    from hfvctl.tune import before_after_table, summary, tune
+    from hfvctl.tune import FactoryDesign, before_after_table, nominal_scenario, summary, tune
 
     for flag, v, low in (("--budget", args.budget, 1), ("--models", args.models, 0),
                          ("--validate", args.validate, 0)):
@@ -120,7 +130,7 @@ def cmd_tune(args) -> int:
                           else args.seed + 1) == args.seed:
         raise ValueError(f"--validation-seed must differ from --seed {args.seed}")
     out = Path(args.out)
-    print(f"tune: {len(spec.tunables)} fields of '{spec.base.name}', {spec.budget} candidates × "
+    print(f"tune: {len(spec.tunables)} fields of '{spec.label}', {spec.budget} candidates × "
           f"{spec.n_models} models, then {args.validate} held-out samples", flush=True)
     try:
         res = tune(spec, out, workers, args.scheduler, validation=args.validate,
@@ -130,15 +140,25 @@ def cmd_tune(args) -> int:
               "again to resume", file=sys.stderr)
         return EXIT_INTERRUPTED
     written = []
-    preset_path = out / "tuned_preset.toml"
-    atomic_write_text(preset_path, preset_to_toml(res.best))
-    written.append(preset_path)
     s = summary(res)
-    try:
-        s["stability"] = stability_report(res.best)
-    except ValueError as exc:  # no trim for the linearisation: say so, do not fail the tune
-        s["stability"] = {"error": str(exc)}
-    s["stability_command"] = f"hfvctl stability --preset {preset_path}"
+    if isinstance(res.best, FactoryDesign):
+        # the values travel as data, the factory by name (simulate --scenario asks for it)
+        scenario_path = out / "tuned_scenario.toml"
+        save_scenario(nominal_scenario(spec, res.best), scenario_path)
+        written.append(scenario_path)
+        s["rerun_command"] = (f"hfvctl simulate --scenario {scenario_path} --controller "
+                              f"{spec.controller}")
+        s["stability"] = {"error": "hfvctl stability linearises AATC presets only, not a "
+                                   "factory of your own"}
+    else:
+        preset_path = out / "tuned_preset.toml"
+        atomic_write_text(preset_path, preset_to_toml(res.best))
+        written.append(preset_path)
+        try:
+            s["stability"] = stability_report(res.best)
+        except ValueError as exc:  # no trim for the linearisation: say so, do not fail
+            s["stability"] = {"error": str(exc)}
+        s["stability_command"] = f"hfvctl stability --preset {preset_path}"
     written.append(_write_json(out / "tune.json", s))
     buf = io.StringIO()
     history = res.history()
@@ -161,7 +181,9 @@ def cmd_tune(args) -> int:
     print("  " + json.dumps({k: round(v, 6) for k, v in res.values().items()}))
     print(table)
     st = s["stability"]
-    if "error" not in st:
+    if "rerun_command" in s:
+        print(f"the tuned controller on the nominal model: {s['rerun_command']}")
+    elif "error" not in st:
         full = st["with_integrals_and_servo"]
         disks = ", ".join(f"{k} {m['disk_margin']:.2f}" for k, m in st["margins"].items())
         print(f"linear part at trim: {'stable' if full['stable'] else 'UNSTABLE'}; disk "

@@ -39,3 +39,23 @@ def not_a_system(design_params, trim):
 
 def takes_no_arguments():
     return None
+
+
+def aatc_gains(design_params, trim, h_k=0.2, V_k=1.0, label="mine"):
+    """The tuned AATC with its h.k and V.k as keyword arguments: a factory whose kwargs are
+    preset fields, so that a run (and a tune) over them can be checked against the
+    built-in law with the same fields."""
+    design = PRESETS["tuned"].replace(h__k=float(h_k), V__k=float(V_k))
+    return controller_block(design, design_params, trim, name=label)
+
+
+def aatc_gains_closed(design_params, trim, h_k=0.2, V_k=1.0):
+    """:func:`aatc_gains` with its constants closed over instead of kept in the block's
+    ``params``: it traces, but each set of values is a graph of its own (the cost the
+    tracing contract warns of; ``analysis/bench_tune_factory.py``)."""
+    sys = aatc_gains(design_params, trim, h_k, V_k)
+    fixed = dict(sys.params)
+    return ct.nlsys(lambda t, x, u, p: sys.updfcn(t, x, u, fixed),
+                    lambda t, x, u, p: sys.outfcn(t, x, u, fixed),
+                    inputs=sys.input_labels, outputs=sys.output_labels,
+                    states=sys.state_labels, name="mine_closed")
