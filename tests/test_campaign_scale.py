@@ -392,6 +392,9 @@ _FLAG_CHECKS = {
         0, s.cases[0], "aatc").actuator_blocks == {"Phi": "m:f"}),
     "actuator_de": (["--actuator-de", "m:g"], lambda s: s.scenario(
         0, s.cases[0], "aatc").actuator_blocks == {"delta_e": "m:g"}),
+    "controller_kwarg": (["--controllers", "aatc,m:f", "--controller-kwarg", "g=2"],
+                         lambda s: s.scenario(0, s.cases[0], "m:f").controller_kwargs
+                         == {"g": 2}),
     "n": (["--n", "5"], lambda s: s.n_tasks == 10),
     "seed": (["--seed", "9"], lambda s: s.scenario(0, s.cases[0], "aatc").params
              != _spec([]).scenario(0, "hysteresis", "aatc").params),
