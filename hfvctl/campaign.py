@@ -41,6 +41,7 @@ from __future__ import annotations
 import csv
 import io
 import json
+import logging
 import math
 import os
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
@@ -557,16 +558,31 @@ def _local_cluster(workers: int):
     ``submit``; measured 0.3 KB per task), so the client would grow with n."""
     from distributed.deploy.subprocess import SubprocessCluster
 
+    # what matters of a worker reaches the client: a task's exception, a worker lost for
+    # good (KilledWorker). What the workers would log on the user's terminal besides is
+    # their own shutdown: tracebacks of connections closed under them on Ctrl-C
     return SubprocessCluster(host="127.0.0.1", dashboard_address=None, n_workers=workers,
-                             threads_per_worker=1)
+                             threads_per_worker=1, silence_logs=logging.CRITICAL)
 
 
 def _dask_client(scheduler: str, workers: int):
     from distributed import Client
 
     if scheduler == "local":
-        cluster = _local_cluster(workers)
-        return Client(cluster), cluster
+        import signal
+
+        # a terminal's Ctrl-C goes to the whole process group: a scheduler that dies under
+        # the client makes it wait 30 s and print tracebacks. Started with SIGINT blocked
+        # (the mask of Dask's event-loop thread, started here, passes to what it spawns),
+        # the scheduler lives until the client closes it. A worker's nanny unblocks it
+        # again (multiprocessing's resource tracker does), so workers stop their tasks at
+        # once: the client closes them anyway.
+        previous = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+        try:
+            cluster = _local_cluster(workers)
+            return Client(cluster), cluster
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, previous)
     if os.path.isfile(scheduler):  # a scheduler file (dask scheduler --scheduler-file)
         return Client(scheduler_file=scheduler), None
     # TLS and other security settings come from Dask's own configuration
@@ -683,9 +699,20 @@ class Executor:
             self._pool.terminate() if terminate else self._pool.close()
             self._pool = None
         if self._client is not None:
-            self._client.close()
-            if self._cluster is not None:
-                self._cluster.close()
+            # futures cut off on purpose: Dask (and tornado, which runs its callbacks) would
+            # log each lost gather with a traceback
+            logs = [logging.getLogger(n) for n in ("distributed", "tornado")]
+            levels = [log.level for log in logs]
+            if terminate:
+                for log in logs:
+                    log.setLevel(logging.CRITICAL)
+            try:
+                self._client.close()
+                if self._cluster is not None:
+                    self._cluster.close()
+            finally:
+                for log, level in zip(logs, levels):
+                    log.setLevel(level)
             self._client = self._cluster = None
 
     def run(self, fn: Callable, spec, tasks: Iterable, on_done: Callable[[dict], None],

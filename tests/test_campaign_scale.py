@@ -327,6 +327,45 @@ def test_first_progress_line_at_n_1e8_within_seconds(tmp_path):
     assert proc.returncode == 130, err
 
 
+@pytest.mark.slow
+def test_a_terminals_ctrl_c_on_a_local_cluster_stops_everything_at_once_in_one_line(tmp_path):
+    import psutil
+
+    from hfvctl.store import Store
+
+    out = tmp_path / "c"
+    argv = _CLI + ["campaign", "--n", "40", "--t-final", "20", "--scheduler", "local",
+                   "--workers", "2", "--no-figures", "--out", str(out)]
+    # its own session, so that the SIGINT reaches its whole process group, as a terminal's
+    proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
+    deadline = time.monotonic() + 180
+    committed = 0
+    while committed == 0 and time.monotonic() < deadline and proc.poll() is None:
+        time.sleep(0.5)
+        if (out / "store.sqlite").exists():
+            with Store(out / "store.sqlite") as st:
+                committed = st.count("campaign") if st.study_spec("campaign") else 0
+    assert committed > 0 and proc.poll() is None, "no row before the deadline"
+    group = psutil.Process(proc.pid).children(recursive=True)
+    assert len(group) >= 3     # the scheduler and two workers (and their nannies' children)
+    os.killpg(proc.pid, signal.SIGINT)
+    t0 = time.monotonic()
+    _, err = proc.communicate(timeout=60)
+    # before: a 30 s wait for the scheduler that died under the client, ~90 lines of Dask
+    # tracebacks, exit 2
+    assert time.monotonic() - t0 < 15 and proc.returncode == 130, err
+    assert err.strip().splitlines() == [f"interrupted: records so far are kept in {out}; run "
+                                        "the same command again to resume"], err
+    time.sleep(1.0)
+    alive = [p.pid for p in group if p.is_running() and p.status() != psutil.STATUS_ZOMBIE]
+    assert alive == [], alive
+    again = subprocess.run(argv, capture_output=True, text=True, timeout=600)
+    assert again.returncode == 0, again.stderr
+    with Store(out / "store.sqlite") as st:
+        assert st.count("campaign") == 80
+
+
 # ---------------------------------------------------------------- bad input, flags
 
 @pytest.mark.parametrize("argv, match", [
