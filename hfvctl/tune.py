@@ -161,9 +161,10 @@ class Tunable:
     def get(self, design: ControllerParams | FactoryDesign) -> float:
         """The field's value in ``design`` (NaN if the design has no such field: a preset
         compared with a tune of a factory's keyword arguments)."""
-        if isinstance(design, FactoryDesign) or self.keyword is not None:
-            v = design.kwargs.get(self.keyword) if isinstance(design, FactoryDesign) and \
-                self.keyword is not None else None
+        if isinstance(design, FactoryDesign) != (self.keyword is not None):
+            return math.nan  # a preset field of a factory, or a keyword of a preset
+        if self.keyword is not None:
+            v = design.kwargs.get(self.keyword)
             numeric = isinstance(v, (int, float)) and not isinstance(v, bool)
             return float(v) if numeric else math.nan
         stage, _, name = self.field.partition(".")
@@ -398,7 +399,7 @@ class TuneSpec:
         object.__setattr__(self, "tunables", tun)
         if self.case not in ACTUATOR_CASES:
             raise ValueError(f"unknown case {self.case!r}; expected one of {ACTUATOR_CASES}")
-        own = ":" in self.controller
+        own = self.is_factory
         if not own and self.controller not in ("aatc", "catc"):
             raise ValueError(f"unknown controller {self.controller!r}; a tune adjusts a preset "
                              "of aatc or catc, or the keyword arguments of a factory of your own "
@@ -473,7 +474,7 @@ class TuneSpec:
     def base(self) -> ControllerParams | FactoryDesign:
         """The base design, candidate 0: the preset, or the factory with
         ``controller_kwargs`` (a tuned keyword argument it lacks at its range's centre)."""
-        if ":" not in self.controller:
+        if not self.is_factory:
             return self.base_preset
         kwargs = dict(self.controller_kwargs or {})
         for t in self.tunables:
@@ -487,7 +488,7 @@ class TuneSpec:
         each candidate then compiles a loop of its own, so its runs decide alone whether
         machine code pays (:data:`hfvctl.campaign.JIT_MIN_SAMPLES`). Found by building the
         block at two candidates (its errors surface here, before anything runs)."""
-        if not isinstance(self.base, FactoryDesign):
+        if not self.is_factory:
             return False
         from hfvctl.closedloop import ClosedLoopSpec
         from hfvctl.params import HFVParams
@@ -503,9 +504,14 @@ class TuneSpec:
         return None in keys or len(keys) > 1
 
     @property
+    def is_factory(self) -> bool:
+        """``controller`` is a factory of your own (``MODULE:FUNCTION``), not a preset's law."""
+        return ":" in self.controller
+
+    @property
     def label(self) -> str:
         """What is tuned, for titles: the preset's name or the factory's."""
-        return self.controller if ":" in self.controller else self.base_preset.name
+        return self.controller if self.is_factory else self.base_preset.name
 
     @cached_property
     def reqs(self) -> tuple[Requirement, ...]:
@@ -534,7 +540,7 @@ class TuneSpec:
             controller, preset = design.controller, self.base_preset
             kwargs = {controller: design.kwargs} if design.kwargs else None
         else:
-            controller = "aatc" if ":" in self.controller else self.controller
+            controller = "aatc" if self.is_factory else self.controller
             preset, kwargs = design, None
         return CampaignSpec(n=n, seed=seed, cases=(self.case,),
                             controllers=(controller,), controller_kwargs=kwargs,

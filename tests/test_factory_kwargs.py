@@ -223,6 +223,14 @@ def test_the_tuned_scenario_reruns_through_simulate_to_the_nominal_row(tmp_path)
     again = _cli(args)
     assert again.returncode == 0, again.stderr
     assert json.loads((out / "tune.json").read_text())["ran_now"] == 0
+    # the CLI's 2 workers gave the rows of the same tune run serially
+    from hfvctl.tune import load_tunables
+
+    serial = TuneSpec(tunables=load_tunables(tmp_path / "tun.toml"), controller=FACTORY,
+                      controller_kwargs={"V_k": 1}, models=1, seed=3, t_final=2.0, budget=4,
+                      popsize=3, requirements=("envelope",), objective="max(abs(e_h_final))")
+    tune(serial, tmp_path / "serial", workers=1)
+    assert _rows(tmp_path / "serial") == _rows(out)
 
 
 @pytest.mark.parametrize("tunables, flags, words", [
