@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import warnings
+import zlib
 
 import control as ct
 import numpy as np
@@ -31,6 +32,17 @@ from hfvctl.tracing import (
 U = np.array([8000.0, 86000.0, 0.2, 1e-5, 1e-4])
 
 
+def _assert_close_to_rounding(got, want):
+    """Equal up to the order of floating-point operations.
+
+    CasADi and numpy sum the same terms in another order, so an entry that is a
+    near-cancellation of large terms can differ by a few ulp of those terms; the
+    largest entry bounds them. 1e-14 of it is ~45 ulp, far below any wrong term.
+    """
+    got, want = np.asarray(got), np.asarray(want)
+    np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-14 * np.max(np.abs(want)))
+
+
 def _assert_same(sys, traced, rng, n=4, scale=0.02):
     """Traced ẋ, y equal sys.dynamics / sys.output at random points (1e-12 relative)."""
     x0 = np.array([v if v != 0 else 1e-3 for v in np.ones(sys.nstates)])
@@ -41,7 +53,7 @@ def _assert_same(sys, traced, rng, n=4, scale=0.02):
         t = float(rng.uniform(0, 50))
         for got, want in ((traced.dynamics(t, x, u, p), sys.dynamics(t, x, u)),
                           (traced.output(t, x, u, p), sys.output(t, x, u))):
-            np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-300)
+            _assert_close_to_rounding(got, want)
 
 
 @pytest.mark.parametrize("controller", ["aatc", "catc", "lqr"])
@@ -51,16 +63,15 @@ def test_every_builtin_loop_traces_to_its_own_dynamics(controller, case):
     sys = spec.build()
     traced = trace(sys)
     assert traced.state_labels == tuple(sys.state_labels)
-    rng = np.random.default_rng(hash((controller, case)) % 2**32)
+    # zlib, not hash(): str hashes change from process to process
+    rng = np.random.default_rng(zlib.crc32(f"{controller}-{case}".encode()))
     x0 = spec.initial_state(sys)
     p = parameter_values(sys)
     for _ in range(3):
         x = x0 * (1 + 0.01 * rng.standard_normal(x0.size)) + 1e-4 * rng.standard_normal(x0.size)
         u = U * (1 + 0.01 * rng.standard_normal(U.size))
-        np.testing.assert_allclose(traced.dynamics(1.7, x, u, p), sys.dynamics(1.7, x, u),
-                                   rtol=1e-12, atol=1e-14)
-        np.testing.assert_allclose(traced.output(1.7, x, u, p), sys.output(1.7, x, u),
-                                   rtol=1e-12, atol=1e-14)
+        _assert_close_to_rounding(traced.dynamics(1.7, x, u, p), sys.dynamics(1.7, x, u))
+        _assert_close_to_rounding(traced.output(1.7, x, u, p), sys.output(1.7, x, u))
 
 
 def test_limited_actuators_and_reference_schedule_trace():
@@ -74,10 +85,8 @@ def test_limited_actuators_and_reference_schedule_trace():
     traced, p = trace(sys), parameter_values(sys)
     x = x0.copy()
     x[list(sys.state_labels).index("Phi_actuator_Phi_servo")] = 0.9  # beyond the limit
-    np.testing.assert_allclose(traced.output(0.3, x, U, p), sys.output(0.3, x, U),
-                               rtol=1e-12, atol=1e-14)
-    np.testing.assert_allclose(traced.dynamics(0.3, x, U, p), sys.dynamics(0.3, x, U),
-                               rtol=1e-12, atol=1e-14)
+    _assert_close_to_rounding(traced.output(0.3, x, U, p), sys.output(0.3, x, U))
+    _assert_close_to_rounding(traced.dynamics(0.3, x, U, p), sys.dynamics(0.3, x, U))
 
 
 def test_another_vehicle_is_new_parameter_values_of_the_same_function():
@@ -92,8 +101,7 @@ def test_another_vehicle_is_new_parameter_values_of_the_same_function():
     assert not np.array_equal(pa, pb)
     x = other.initial_state(b)
     # the shared function with b's values is b's dynamics, not a's
-    np.testing.assert_allclose(trace(b).dynamics(0.5, x, U, pb), b.dynamics(0.5, x, U),
-                               rtol=1e-12, atol=1e-14)
+    _assert_close_to_rounding(trace(b).dynamics(0.5, x, U, pb), b.dynamics(0.5, x, U))
     assert np.max(np.abs(b.dynamics(0.5, x, U) - a.dynamics(0.5, x, U))) > 1e-6
 
 
@@ -124,10 +132,10 @@ def test_nested_interconnections_trace():
                            outlist=["V", "h", "Phi", "delta_e", "delta_e_cmd"],
                            outputs=["V", "h", "Phi", "delta_e", "delta_e_cmd"])
     _assert_same(loop, trace(loop), np.random.default_rng(3))
-    np.testing.assert_allclose(
+    _assert_close_to_rounding(
         trace(loop).dynamics(0.0, inner.initial_state(inner.build()), U,
                              parameter_values(loop)),
-        inner.build().dynamics(0.0, inner.initial_state(inner.build()), U), rtol=1e-12)
+        inner.build().dynamics(0.0, inner.initial_state(inner.build()), U))
 
 
 def _max_block(name="clipper"):
