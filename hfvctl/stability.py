@@ -304,7 +304,10 @@ def loop_margins(design: str | ControllerParams = "tuned", loop: str = "delta_e"
         A_open = A - np.outer(B[:, j], Kj)
         L = ct.ss(A_open, B[:, [j]], -Kj[None, :], -D[[j], [j]].reshape(1, 1),
                   name=f"L_{loop}")
-    gm, pm, _sm, wpc, wgc, _wms = ct.stability_margins(L)
+    # python-control polishes the crossings of a 14th-order polynomial, which overflows
+    # harmlessly for some designs; its result agrees with a dense frequency response
+    with np.errstate(over="ignore"):
+        gm, pm, _sm, wpc, wgc, _wms = ct.stability_margins(L)
     w = np.logspace(-4, 3, 4000) if omega is None else np.asarray(omega, float)
     dm, dgm, dpm = ct.disk_margins(L, w, skew=0.0)
     alpha = float(np.min(dm))
