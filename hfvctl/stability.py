@@ -293,7 +293,10 @@ def loop_margins(design: str | ControllerParams = "tuned", loop: str = "delta_e"
         # the altitude stage switched off (k > 0 is required: 1e-300 contributes nothing)
         sys = linear_loop(design.replace(h__k=1e-300, h__ki=0.0), params, V, h, servo_tau)
         P = ct.ss(sys.A, sys.B[:, [2]], sys.C[[3], :], sys.D[[3], [2]].reshape(1, 1))
-        Ch = ct.tf([gh.k, gh.ki / gh.error_scale], [1.0, 0.0]) if gh.ki > 0 else gh.k
+        # PI as a state space (k + k_i/s): a transfer function here sent the whole
+        # 14th-order loop through tf2ss and back, which is badly conditioned
+        Ch = (ct.ss([[0.0]], [[1.0]], [[gh.ki / gh.error_scale]], [[gh.k]]) if gh.ki > 0
+              else gh.k)
         L = ct.ss(ct.series(P, Ch), name="L_h")
     else:
         sys = linear_loop(design, params, V, h, servo_tau)

@@ -621,23 +621,25 @@ def test_loop_margins():
         loop_margins("tuned", "bogus")
 
 
-def test_margins_where_the_polynomial_method_overflows_match_the_frequency_response():
-    """The stage-2 tuned design's h loop made numpy overflow inside python-control's
-    crossing polish (a warning on every ``hfvctl stability``); the margins must still be
-    those read off a dense frequency response, and no warning escapes."""
+@pytest.mark.parametrize("preset_file", ["tune_a_margin_stage2_preset.toml",
+                                         "tune_a_margin_preset.toml"])
+def test_margins_where_the_polynomial_method_warns_match_the_frequency_response(preset_file):
+    """For these tuned designs python-control's polynomial route warned on every
+    ``hfvctl stability`` (numpy overflow in the crossing polish; scipy's BadCoefficients
+    on stripping rounding-noise numerator terms). The margins must still be those read
+    off a dense frequency response, and no warning escapes."""
     import warnings
 
     from hfvctl.controllers import load_preset
     from hfvctl.stability import SERVO_TAU, loop_margins
 
-    design = load_preset(Path(__file__).parents[1] / "analysis" / "results"
-                         / "tune_a_margin_stage2_preset.toml")
+    design = load_preset(Path(__file__).parents[1] / "analysis" / "results" / preset_file)
     with warnings.catch_warnings():
-        warnings.simplefilter("error", RuntimeWarning)
+        warnings.simplefilter("error")
         m = loop_margins(design, "h", servo_tau=SERVO_TAU)
     gm, pm, _, wpc, wgc, _ = ct.stability_margins(
         ct.frd(m.loop_transfer, np.logspace(-3, 3, 20000)))
-    # the frd crossings are interpolated between grid points 7e-4 decades apart
+    # the frd crossings are interpolated between grid points 3e-4 decades apart
     assert m.gain_margin == pytest.approx(gm, rel=1e-3)
     assert m.phase_margin == pytest.approx(pm, rel=1e-3)
     assert m.phase_crossover == pytest.approx(wpc, rel=1e-3)
