@@ -10,7 +10,8 @@ chattering``, any bound of :mod:`hfvctl.requirements`), and a soft objective
 (a mean, median, extreme or quantile of a row metric over the set).
 
 The search is CMA-ES (pycma) in the unit box of the tunables (a log range is
-searched in log), started at the base preset. A candidate's cost is its
+searched in log; an ``int`` keyword argument is a line cut into one equal share
+per integer), started at the base preset. A candidate's cost is its
 objective if every model meets every hard requirement, otherwise
 ``INFEASIBLE`` plus its violation (the mean over models of log(1 + max(0, −ρ)),
 ρ the smallest robustness of a model; a run that did not reach its horizon
@@ -89,7 +90,7 @@ INFEASIBLE = 1e9
 UNFINISHED = 100.0
 #: Optimisers of :attr:`TuneSpec.optimiser`.
 OPTIMISERS = ("cma", "random")
-_SCALES = ("lin", "log")
+_SCALES = ("lin", "log", "int")
 _STAGE_NUMERIC = ("k", "varsigma", "r", "c", "error_scale", "iota_floor", "Nhat0", "ki")
 _TOP_NUMERIC = ("iota_num", "iota_offset", "iota0")
 #: Prefix of a tunable keyword argument of a factory of your own (``kw.gain``).
@@ -111,7 +112,9 @@ class Tunable:
     high: float
     """Upper bound [the field's unit], > ``low``."""
     scale: str = "lin"
-    """``lin`` or ``log`` (searched in log10; needs 0 < low)."""
+    """``lin``, ``log`` (searched in log10; needs 0 < low) or ``int`` (a ``kw.NAME`` only,
+    integer bounds: searched as ``lin`` and rounded to the nearest integer, which the
+    factory receives as an ``int``)."""
 
     def __post_init__(self) -> None:
         stage, _, name = self.field.partition(".")
@@ -136,17 +139,31 @@ class Tunable:
         if self.scale == "log" and self.low <= 0:
             raise ValueError(f"tunable {self.field}: a log range must lie above 0, got "
                              f"[{self.low:g}, {self.high:g}] (use 'lin' to include 0)")
+        if self.scale == "int":
+            if self.keyword is None:
+                raise ValueError(f"tunable {self.field}: the 'int' scale is for a factory's "
+                                 "keyword arguments (kw.NAME); preset fields are real")
+            if not (self.low.is_integer() and self.high.is_integer()):
+                raise ValueError(f"tunable {self.field}: an 'int' range needs integer bounds, "
+                                 f"got [{self.low:g}, {self.high:g}]")
 
-    def value(self, u: float) -> float:
-        """The field's value at unit coordinate ``u`` in [0, 1]."""
+    def value(self, u: float) -> float | int:
+        """The field's value at unit coordinate ``u`` in [0, 1] (an ``int`` for the
+        ``int`` scale: [0, 1] cut into one equal share per integer)."""
         u = min(1.0, max(0.0, float(u)))
         if self.scale == "log":
             return float(10.0 ** (math.log10(self.low) + u * (math.log10(self.high)
                                                               - math.log10(self.low))))
+        if self.scale == "int":
+            count = self.high - self.low + 1
+            return int(self.low + min(count - 1, math.floor(u * count)))
         return self.low + u * (self.high - self.low)
 
     def unit(self, value: float) -> float:
-        """The unit coordinate of ``value`` (outside [0, 1] if outside the range)."""
+        """The unit coordinate of ``value`` (outside [0, 1] if outside the range; an
+        integer's share's centre for the ``int`` scale)."""
+        if self.scale == "int":
+            return (value - self.low + 0.5) / (self.high - self.low + 1)
         if self.scale == "log":
             return (math.log10(value) - math.log10(self.low)) / \
                 (math.log10(self.high) - math.log10(self.low))
@@ -222,7 +239,7 @@ def parse_tunables(data: Mapping, source: str = "tunables") -> tuple[Tunable, ..
     for name, rng in items:
         if not (isinstance(rng, (list, tuple)) and len(rng) in (2, 3)):
             raise ValueError(f"{source}: {name} = {rng!r}; a range is [low, high] or "
-                             "[low, high, \"lin\" | \"log\"]")
+                             "[low, high, \"lin\" | \"log\" | \"int\"]")
         try:
             out.append(Tunable(name, rng[0], rng[1], *(rng[2:] or ["lin"])))
         except ValueError as exc:
@@ -248,7 +265,8 @@ def apply_values(base: ControllerParams | FactoryDesign, tunables: Sequence[Tuna
     """``base`` with each tunable field set to its value (validated as a preset)."""
     if isinstance(base, FactoryDesign):
         return FactoryDesign(base.controller, {**base.kwargs, **{
-            t.keyword: float(v) for t, v in zip(tunables, values)}}, name)
+            t.keyword: int(round(v)) if t.scale == "int" else float(v)
+            for t, v in zip(tunables, values)}}, name)
     changes = {}
     for t, v in zip(tunables, values):
         stage, _, fname = t.field.partition(".")
@@ -456,6 +474,9 @@ class TuneSpec:
             if not t.low <= v <= t.high:
                 raise ValueError(f"tunable {t.field}: the base preset's value {v:g} lies outside"
                                  f" [{t.low:g}, {t.high:g}]; the tune starts there")
+            if t.scale == "int" and not v.is_integer():
+                raise ValueError(f"tunable {t.field}: the start value {v:g} is not an integer "
+                                 "(its scale is 'int')")
         self.campaign(self.seed)  # noqa: B018 - validates every campaign field
         self.graph_per_candidate  # noqa: B018 - builds the factory's block: its errors now
         object.__setattr__(self, "requirements", tuple(r.text for r in self.reqs))
@@ -479,6 +500,9 @@ class TuneSpec:
         kwargs = dict(self.controller_kwargs or {})
         for t in self.tunables:
             kwargs.setdefault(t.keyword, t.value(0.5))
+            v = kwargs[t.keyword]
+            if t.scale == "int" and isinstance(v, float) and v.is_integer():
+                kwargs[t.keyword] = int(v)  # --controller-kwarg n=2.0: the factory gets 2
         return FactoryDesign(self.controller, kwargs, "base")
 
     @cached_property

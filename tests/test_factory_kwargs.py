@@ -5,6 +5,7 @@ the tuned preset's ``h.k`` and ``V.k`` from its keyword arguments, so every run 
 tune) over them must equal the built-in one with those preset fields."""
 
 import json
+import re
 import subprocess
 import sys
 
@@ -16,7 +17,14 @@ from hfvctl.campaign import CampaignSpec
 from hfvctl.controllers import PRESETS
 from hfvctl.scenario_file import scenario_from_toml, scenario_to_toml
 from hfvctl.scenarios import Scenario, run
-from hfvctl.tune import FactoryDesign, TuneSpec, parse_tunables, tune
+from hfvctl.tune import (
+    FactoryDesign,
+    TuneSpec,
+    nominal_scenario,
+    parse_tunables,
+    tunables_to_toml,
+    tune,
+)
 
 FACTORY = "userblocks.blocks:aatc_gains"
 _CLI = [sys.executable, "-m", "hfvctl.cli"]
@@ -233,6 +241,63 @@ def test_the_tuned_scenario_reruns_through_simulate_to_the_nominal_row(tmp_path)
     assert _rows(tmp_path / "serial") == _rows(out)
 
 
+def test_an_int_tunable_gives_each_integer_an_equal_share_and_starts_on_its_value():
+    (t,) = parse_tunables({"kw": {"n": [1, 4, "int"]}})
+    u = (np.arange(40_000) + 0.5) / 40_000
+    values = [t.value(x) for x in u]
+    assert all(type(v) is int for v in values)
+    assert np.bincount(values).tolist() == [0, 10_000, 10_000, 10_000, 10_000]
+    assert t.value(0.0) == 1 and t.value(1.0) == 4
+    assert [t.value(t.unit(n)) for n in (1, 2, 3, 4)] == [1, 2, 3, 4]
+    (back,) = parse_tunables(_toml_table(tunables_to_toml([t])))
+    assert back == t
+
+
+def test_a_tune_of_an_int_keyword_argument_hands_the_factory_ints(tmp_path):
+    """userblocks.blocks:aatc_tenths raises on anything but an int, so every candidate run
+    finishing proves the factory got ints; the nominal row equals the built-in law with
+    h.k = n/10."""
+    spec = TuneSpec(tunables=parse_tunables({"kw": {"h_k_tenths": [1, 6, "int"]}}),
+                    controller="userblocks.blocks:aatc_tenths",
+                    controller_kwargs={"h_k_tenths": 2.0, "V_k": 1.0}, **_COMMON)
+    assert spec.base.kwargs["h_k_tenths"] == 2 and type(spec.base.kwargs["h_k_tenths"]) is int
+    res = tune(spec, tmp_path / "t", validation=0)
+    rows = _rows(tmp_path / "t")
+    assert len(rows) == spec.budget * spec.n_models
+    assert {r["status"] for r in rows} == {"ok"}, [r for r in rows if r["status"] != "ok"]
+    seen = {r["x.kw.h_k_tenths"] for r in rows}
+    assert seen <= {1.0, 2.0, 3.0, 4.0, 5.0, 6.0} and len(seen) > 1
+    n = res.best.kwargs["h_k_tenths"]
+    assert type(n) is int
+    best_nominal = [r for r in rows if r["evaluation"] == res.best_index
+                    and r["model_kind"] == "nominal"][0]
+    scenario = nominal_scenario(spec, res.best)
+    assert scenario.controller_kwargs["h_k_tenths"] == n
+    builtin = run(scenario.replace(controller="aatc", controller_kwargs=None,
+                                   design=PRESETS["tuned"].replace(h__k=n / 10)))
+    assert builtin.ok
+    assert float(builtin["e_h"][-1]) == pytest.approx(best_nominal["e_h_final"], rel=1e-9)
+
+
+@pytest.mark.parametrize("tunables, words", [
+    ('kw.n = [1.5, 4, "int"]', "integer bounds"),
+    ('h.k = [1, 4, "int"]', "keyword arguments (kw.NAME)"),
+])
+def test_bad_int_tunables_are_refused(tunables, words):
+    with pytest.raises(ValueError, match=re.escape(words)):
+        parse_tunables(_toml_table(tunables))
+    with pytest.raises(ValueError, match="is not an integer"):
+        TuneSpec(tunables=parse_tunables({"kw": {"h_k_tenths": [1, 6, "int"]}}),
+                 controller="userblocks.blocks:aatc_tenths",
+                 controller_kwargs={"h_k_tenths": 2.5}, **_COMMON)
+
+
+def _toml_table(text):
+    from hfvctl import _toml
+
+    return _toml.loads(text, "test")
+
+
 @pytest.mark.parametrize("tunables, flags, words", [
     ('kw.h_k = [0.1, 1.0]', [], "has a preset"),
     ('h.k = [0.1, 1.0]', ["--controller", FACTORY], "its tunables are its keyword arguments"),
@@ -243,6 +308,7 @@ def test_the_tuned_scenario_reruns_through_simulate_to_the_nominal_row(tmp_path)
     ('kw.h_k = [0.1, 1.0]', ["--controller", FACTORY, "--min-disk-margin", "0.5"], "'aatc'"),
     ('kw.h-k = [0.1, 1.0]', ["--controller", FACTORY], "unknown tunable field 'kw.h-k'"),
     ('kw.h_k = [0.0, 1.0, "log"]', ["--controller", FACTORY], "above 0"),
+    ('kw.h_k = [1.5, 4, "int"]', ["--controller", FACTORY], "integer bounds"),
     ('kw.h_k = [0.1, 1.0]', ["--controller", "nosuch"], "unknown controller 'nosuch'"),
 ])
 def test_bad_keyword_argument_tunes_exit_2_with_one_line(tmp_path, tunables, flags, words):

@@ -49,6 +49,14 @@ def aatc_gains(design_params, trim, h_k=0.2, V_k=1.0, label="mine"):
     return controller_block(design, design_params, trim, name=label)
 
 
+def aatc_tenths(design_params, trim, h_k_tenths=2, V_k=1.0):
+    """:func:`aatc_gains` with h.k given in integer tenths: a factory that refuses anything
+    but an ``int`` (as one using it for a filter order or a count would fail)."""
+    if isinstance(h_k_tenths, bool) or not isinstance(h_k_tenths, int):
+        raise TypeError(f"h_k_tenths must be an int, got {h_k_tenths!r}")
+    return aatc_gains(design_params, trim, h_k_tenths / 10, V_k)
+
+
 def aatc_gains_closed(design_params, trim, h_k=0.2, V_k=1.0):
     """:func:`aatc_gains` with its constants closed over instead of kept in the block's
     ``params``: it traces, but each set of values is a graph of its own (the cost the
