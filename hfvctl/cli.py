@@ -227,6 +227,11 @@ def cmd_stability(args) -> int:
         stability_report,
     )
 
+    if args.controller is not None:
+        return _stability_of_a_loop(args)
+    if args.controller_kwarg:
+        raise ValueError("--controller-kwarg needs --controller MODULE:FUNCTION (a factory "
+                         "of your own)")
     if args.json:
         sys.stdout.write(_dumps(stability_report(args.preset, _params(args))))
         return 0
@@ -248,11 +253,45 @@ def cmd_stability(args) -> int:
           f"{'stable' if full.stable else 'UNSTABLE'}, rightmost pole "
           f"{_cplx(full.eigenvalues[0].real, full.eigenvalues[0].imag)}")
     if full.stable:
-        for loop, m in margins.items():
-            print(f"  loop broken at {loop:<8} disk margin {m.disk_margin:.2f} (gain "
-                  f"{m.disk_gain_margin[0]:.2f}-{m.disk_gain_margin[1]:.2f}, phase "
-                  f"±{m.disk_phase_margin:.1f} deg), phase margin {m.phase_margin:.1f} deg at "
-                  f"{m.gain_crossover:.3g} rad/s")
+        _print_margins({loop: m.as_dict() for loop, m in margins.items()})
+    return 0
+
+
+def _print_margins(margins: dict) -> None:
+    for loop, m in margins.items():
+        lo, hi = m["disk_gain_margin"]
+        print(f"  loop broken at {loop:<8} disk margin {m['disk_margin']:.2f} (gain "
+              f"{lo:.2f}-{hi:.2f}, phase ±{m['disk_phase_margin_deg']:.1f} deg), phase margin "
+              f"{m['phase_margin_deg']:.1f} deg at {m['gain_crossover_rad_s']:.3g} rad/s")
+
+
+def _stability_of_a_loop(args) -> int:
+    """``hfvctl stability --controller NAME``: the closed loop the simulations run,
+    linearised at trim (any controller)."""
+    from hfvctl.closedloop import ClosedLoopSpec
+    from hfvctl.stability import NEUTRAL, SERVO_TAU, closed_loop_report
+
+    spec = ClosedLoopSpec(controller=args.controller, preset=args.preset,
+                          params=_params(args), controller_kwargs=_controller_kwargs(args))
+    report = closed_loop_report(spec, SERVO_TAU)
+    if args.json:
+        sys.stdout.write(_dumps(report))
+        return 0
+    ev = report["eigenvalues"]
+    moving = [e for e in ev if abs(e["real"]) > NEUTRAL]
+    print(f"Closed loop of {args.controller} linearised at its initial state, the "
+          f"{spec.trim.V:g} ft/s, {spec.trim.h:g} ft trim (actuators as {SERVO_TAU:g} s "
+          f"lags, commands held): {len(ev)} states; rightmost poles off the axis")
+    for e in moving[:6]:
+        print(f"  {_cplx(e['real'], e['imag']):>24}")
+    if report["unstable"]:
+        print(f"UNSTABLE: {report['unstable']} eigenvalue(s) in the right half plane")
+        return 0
+    neutral = report["neutral"]
+    print("stable: every eigenvalue in the left half plane" if not neutral else
+          f"no eigenvalue in the right half plane; {neutral} neutral mode(s) (Re = 0: an "
+          "integrator or estimate the linearisation leaves at rest)")
+    _print_margins(report["margins"])
     return 0
 
 
@@ -724,9 +763,14 @@ def _parser() -> argparse.ArgumentParser:
                     help="catc: the preset's CATC comparator (constant iota, c = 0)")
     sp.set_defaults(func=cmd_preset)
 
-    sp = sub.add_parser("stability", help="local stability of a preset's proportional part")
+    sp = sub.add_parser("stability", help="local stability and loop margins at trim")
     sp.add_argument("--preset", type=_preset, default="tuned", metavar="NAME|FILE.toml",
                     help=preset_help)
+    sp.add_argument("--controller", default=None, metavar="aatc|catc|lqr|MODULE:FUNCTION",
+                    help="linearise the closed loop the simulations run with this controller "
+                         "(any, a block of your own too) instead of the AATC preset's linear "
+                         "part")
+    add_controller_kwarg(sp)
     sp.add_argument("--params", help="parameter file (.toml or .json)")
     sp.add_argument("--json", action="store_true")
     sp.set_defaults(func=cmd_stability)

@@ -44,7 +44,8 @@ from hfvctl.trim import _participation, central_jacobian, trim_cruise
 
 __all__ = ["SERVO_TAU", "LocalStability", "proportional_part", "local_stability", "integral_part",
            "linear_loop", "integral_stability", "LoopMargins", "loop_margins", "design_margins",
-           "margin_loops", "stability_report"]
+           "margin_loops", "stability_report", "closed_loop_linearisation",
+           "closed_loop_margins", "closed_loop_report", "NotAtRest"]
 
 #: The servo lag of ``hfvctl stability``'s reports and margins [s].
 SERVO_TAU = 0.03
@@ -307,9 +308,15 @@ def loop_margins(design: str | ControllerParams = "tuned", loop: str = "delta_e"
         A_open = A - np.outer(B[:, j], Kj)
         L = ct.ss(A_open, B[:, [j]], -Kj[None, :], -D[[j], [j]].reshape(1, 1),
                   name=f"L_{loop}")
-    # python-control polishes the crossings of a 14th-order polynomial, which overflows
-    # harmlessly for some designs; its result agrees with a dense frequency response
-    with np.errstate(over="ignore"):
+    return _margins_of(loop, L, omega)
+
+
+def _margins_of(loop: str, L: ct.StateSpace, omega: np.ndarray | None) -> LoopMargins:
+    """Classical and disk margins of the loop transfer ``L`` (negative feedback)."""
+    # python-control polishes the crossings of a high-order polynomial, which overflows
+    # (or meets NaN) harmlessly for some designs; its results agree with a dense
+    # frequency response and with a second linearisation (tests)
+    with np.errstate(over="ignore", invalid="ignore"):
         gm, pm, _sm, wpc, wgc, _wms = ct.stability_margins(L)
     w = np.logspace(-4, 3, 4000) if omega is None else np.asarray(omega, float)
     dm, dgm, dpm = ct.disk_margins(L, w, skew=0.0)
@@ -345,3 +352,130 @@ def margin_loops(design: ControllerParams) -> tuple[str, ...]:
     """The loops :func:`design_margins` breaks: ḣ_cmd only in the rate form (the paper's
     altitude form has no ḣ_cmd to break at)."""
     return ("delta_e", "Phi", "h") if design.altitude_form == "rate" else ("delta_e", "Phi")
+
+
+# ------------------------------------------------------------------ any closed loop
+
+class NotAtRest(ValueError):
+    """The closed loop is not at an equilibrium at its initial state: nothing to
+    linearise about."""
+
+
+#: A state derivative at the initial state below this (relative to the state's size,
+#: at least 1) counts as rest.
+REST_TOLERANCE = 1e-8
+
+
+def closed_loop_linearisation(spec, servo_tau: float = SERVO_TAU, t: float = 0.0
+                              ) -> ct.StateSpace:
+    """The closed loop of ``spec`` (a :class:`hfvctl.closedloop.ClosedLoopSpec`, any
+    controller: ``aatc``, ``catc``, ``lqr`` or a block of your own) linearised at its
+    initial state, the trim.
+
+    Unlike :func:`linear_loop`, which linearises the AATC law's linear part by hand,
+    this linearises the python-control system the simulations run: the reference
+    filters, the controller block, the plant; the commands held at the trim (V, h), no
+    disturbance. The actuators are replaced by first-order lags of ``servo_tau`` [s]
+    (none if 0): dead-zone and Bouc–Wen have no useful linearisation. Central
+    differences at time ``t`` (a law that schedules on time, such as a decaying ι, is
+    linearised at that instant).
+
+    Returns
+    -------
+    control.StateSpace
+        Inputs ``w_Phi``, ``w_delta_e``: perturbations added to the commands (before
+        the servo); outputs ``Phi_cmd``, ``delta_e_cmd``; ``A`` is the closed loop.
+
+    Raises
+    ------
+    NotAtRest
+        If the loop is not at rest at its initial state (which state moves, how fast):
+        a controller of your own that does not hold the trim with its states at zero.
+    """
+    from hfvctl.closedloop import (
+        _SIGNALS,
+        EXTERNAL_INPUTS,
+        is_custom_controller,
+        tracking_errors,
+    )
+    from hfvctl.reference import reference_filter
+
+    servos, sums = [], []
+    for sig in _SIGNALS:
+        sums.append(ct.summing_junction([f"{sig}_cmd", f"w_{sig}"], f"{sig}_cmd_total",
+                                        name=f"{sig}_perturbation"))
+        servos.append(ct.ss([[-1.0 / servo_tau]], [[1.0 / servo_tau]], [[1.0]], [[0.0]],
+                            inputs=[f"{sig}_cmd_total"], outputs=[sig], states=["lag"],
+                            name=f"{sig}_servo") if servo_tau > 0 else
+                      ct.ss([], [], [], [[1.0]], inputs=[f"{sig}_cmd_total"], outputs=[sig],
+                            name=f"{sig}_servo"))
+    blocks = [reference_filter("V", spec.filters), reference_filter("h", spec.filters),
+              spec.controller_system, *sums, *servos,
+              hfv_plant(spec.params, disturbance_inputs=True)]
+    if is_custom_controller(spec.controller):
+        blocks.insert(3, tracking_errors())
+    inputs = ["w_Phi", "w_delta_e", *EXTERNAL_INPUTS]
+    outputs = ["Phi_cmd", "delta_e_cmd"]
+    loop = ct.interconnect(blocks, inplist=inputs, inputs=inputs, outlist=outputs,
+                           outputs=outputs, check_unused=False, name="linearised_loop")
+    x0 = spec.initial_state(loop, skip_unknown=True)
+    labels = list(loop.state_labels)
+    for sig, u in zip(_SIGNALS, spec.initial_commands()):
+        if f"{sig}_servo_lag" in labels:
+            x0[labels.index(f"{sig}_servo_lag")] = u
+    held = np.zeros(len(EXTERNAL_INPUTS))
+    held[:2] = spec.trim.V, spec.trim.h
+    u0 = np.concatenate([np.zeros(2), held])
+    dx = np.asarray(loop.dynamics(t, x0, u0), float)
+    moving = np.abs(dx) / np.maximum(np.abs(x0), 1.0)
+    if not np.all(moving <= REST_TOLERANCE):
+        k = int(np.argmax(np.where(np.isfinite(moving), moving, np.inf)))
+        raise NotAtRest(f"the closed loop is not at rest at its initial state (the trim): "
+                        f"d{labels[k]}/dt = {dx[k]:.3g} at {labels[k]} = {x0[k]:.6g}; a "
+                        "linearisation needs an equilibrium (does the controller hold the "
+                        "trim command with its states at their initial values?)")
+    A = central_jacobian(lambda z: loop.dynamics(t, z, u0), x0)
+    B = central_jacobian(lambda w: loop.dynamics(t, x0, np.concatenate([w, held])), u0[:2])
+    C = central_jacobian(lambda z: loop.output(t, z, u0), x0)
+    D = central_jacobian(lambda w: loop.output(t, x0, np.concatenate([w, held])), u0[:2])
+    return ct.ss(A, B, C, D, states=labels, inputs=["w_Phi", "w_delta_e"], outputs=outputs,
+                 name="linearised_loop")
+
+
+def closed_loop_margins(spec, servo_tau: float = SERVO_TAU, t: float = 0.0,
+                        omega: np.ndarray | None = None) -> dict[str, LoopMargins]:
+    """Loop margins of any closed loop at each command, the other loop closed.
+
+    From :func:`closed_loop_linearisation`'s T(s) (perturbation at the command to
+    the command): the loop transfer at break j is L_j = −T_jj / (1 + T_jj), since the
+    command c_j = −L_j (c_j + w_j). For an AATC design's linear part this is the
+    :func:`loop_margins` of ``delta_e`` and ``Phi`` by another route (tests).
+    """
+    T = closed_loop_linearisation(spec, servo_tau, t)
+    out = {}
+    for loop in ("delta_e", "Phi"):
+        j = T.output_labels.index(f"{loop}_cmd")
+        Tjj = ct.ss(T.A, T.B[:, [j]], T.C[[j], :], T.D[[j], [j]].reshape(1, 1))
+        out[loop] = _margins_of(loop, ct.ss(ct.feedback(-Tjj, 1, sign=1), name=f"L_{loop}"),
+                                omega)
+    return out
+
+
+#: |Re λ| below this [1/s] counts as a neutral mode (an integrator or adaptive estimate
+#: the linearisation leaves at rest), neither stable nor unstable.
+NEUTRAL = 1e-9
+
+
+def closed_loop_report(spec, servo_tau: float = SERVO_TAU, t: float = 0.0) -> dict:
+    """What ``hfvctl stability --controller NAME`` prints (JSON-ready): the eigenvalues of
+    :func:`closed_loop_linearisation` (rightmost first) and :func:`closed_loop_margins`."""
+    T = closed_loop_linearisation(spec, servo_tau, t)
+    ev = np.linalg.eigvals(T.A)
+    ev = ev[np.argsort(-ev.real, kind="stable")]
+    unstable, neutral = int(np.sum(ev.real > NEUTRAL)), int(np.sum(np.abs(ev.real) <= NEUTRAL))
+    margins = {} if unstable else {
+        loop: m.as_dict() for loop, m in closed_loop_margins(spec, servo_tau, t).items()}
+    return {"controller": str(spec.controller), "servo_tau": servo_tau, "t": t,
+            "states": list(T.state_labels), "unstable": unstable, "neutral": neutral,
+            "eigenvalues": [{"real": float(e.real), "imag": float(e.imag)} for e in ev],
+            "margins": margins}

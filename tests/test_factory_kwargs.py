@@ -228,6 +228,24 @@ def test_the_tuned_scenario_reruns_through_simulate_to_the_nominal_row(tmp_path)
     m = json.loads((tmp_path / "s" / "metrics.json").read_text())
     assert m["e_h"]["final"] == pytest.approx(nominal["e_h_final"], rel=1e-9)
     assert m["e_V"]["final"] == pytest.approx(nominal["e_V_final"], rel=1e-9)
+    # the tuned factory's linear margins, and the command that prints them again
+    from hfvctl.closedloop import ClosedLoopSpec
+    from hfvctl.stability import closed_loop_margins
+
+    want = closed_loop_margins(ClosedLoopSpec(controller=FACTORY,
+                                              controller_kwargs=summary["design"]
+                                              ["controller_kwargs"]))
+    got = summary["stability"]["margins"]
+    assert got["delta_e"]["disk_margin"] == pytest.approx(want["delta_e"].disk_margin,
+                                                          rel=1e-12)
+    import shlex
+
+    again_margins = _cli(shlex.split(summary["stability_command"])[1:] + ["--json"])
+    assert again_margins.returncode == 0, again_margins.stderr
+    printed = json.loads(again_margins.stdout)["margins"]
+    for loop in ("delta_e", "Phi"):
+        assert printed[loop]["disk_margin"] == pytest.approx(got[loop]["disk_margin"],
+                                                             rel=1e-12)
     again = _cli(args)
     assert again.returncode == 0, again.stderr
     assert json.loads((out / "tune.json").read_text())["ran_now"] == 0

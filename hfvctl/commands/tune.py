@@ -3,6 +3,7 @@ requirements over a model set (:mod:`hfvctl.tune`), validated on held-out sample
 
 from __future__ import annotations
 
+import shlex
 import sys
 from pathlib import Path
 
@@ -116,7 +117,7 @@ def cmd_tune(args) -> int:
     from hfvctl.cli import EXIT_INTERRUPTED, _preset, _write_json
     from hfvctl.controllers import preset_to_toml
     from hfvctl.scenario_file import save_scenario
-    from hfvctl.stability import stability_report
+    from hfvctl.stability import closed_loop_report, stability_report
     from hfvctl.tune import FactoryDesign, before_after_table, nominal_scenario, summary, tune
 
     for flag, v, low in (("--budget", args.budget, 1), ("--models", args.models, 0),
@@ -148,8 +149,18 @@ def cmd_tune(args) -> int:
         written.append(scenario_path)
         s["rerun_command"] = (f"hfvctl simulate --scenario {scenario_path} --controller "
                               f"{spec.controller}")
-        s["stability"] = {"error": "hfvctl stability linearises AATC presets only, not a "
-                                   "factory of your own"}
+        from hfvctl import _toml
+        from hfvctl.closedloop import ClosedLoopSpec
+
+        try:
+            s["stability"] = closed_loop_report(ClosedLoopSpec(
+                controller=spec.controller, controller_kwargs=res.best.kwargs))
+        except ValueError as exc:  # not at rest at trim: say so, do not fail
+            s["stability"] = {"error": str(exc)}
+        s["stability_command"] = " ".join(
+            [f"hfvctl stability --controller {spec.controller}"]
+            + [shlex.quote(f"--controller-kwarg={k}={_toml._value(v)}")
+               for k, v in res.best.kwargs.items()])
     else:
         preset_path = out / "tuned_preset.toml"
         atomic_write_text(preset_path, preset_to_toml(res.best))
@@ -183,7 +194,13 @@ def cmd_tune(args) -> int:
     st = s["stability"]
     if "rerun_command" in s:
         print(f"the tuned controller on the nominal model: {s['rerun_command']}")
-    elif "error" not in st:
+    if "error" in st:
+        print(f"no linear margins: {st['error']}")
+    elif "unstable" in st:  # a factory's loop (hfvctl stability --controller)
+        disks = ", ".join(f"{k} {m['disk_margin']:.2f}" for k, m in st["margins"].items())
+        print(f"closed loop at trim: {'UNSTABLE' if st['unstable'] else 'no unstable pole'}"
+              f"{'; disk margins ' + disks if disks else ''} ({s['stability_command']})")
+    else:
         full = st["with_integrals_and_servo"]
         disks = ", ".join(f"{k} {m['disk_margin']:.2f}" for k, m in st["margins"].items())
         print(f"linear part at trim: {'stable' if full['stable'] else 'UNSTABLE'}; disk "
