@@ -448,9 +448,10 @@ class TuneSpec:
         if isinstance(dm, bool) or not isinstance(dm, (int, float)) or not 0.0 <= dm < 2.0:
             raise ValueError(f"min_disk_margin must be a number in [0, 2) (a symmetric disk "
                              f"margin; 0: none), got {dm!r}")
-        if dm > 0.0 and self.controller != "aatc":  # also refuses a factory of your own
-            raise ValueError("min_disk_margin needs controller 'aatc': the margins are those "
-                             "of the design's linear part (hfvctl stability)")
+        if dm > 0.0 and self.controller == "catc":
+            raise ValueError("min_disk_margin needs controller 'aatc' (the margins of the "
+                             "design's linear part, hfvctl stability) or a factory of your "
+                             "own (those of its closed loop, hfvctl stability --controller)")
         object.__setattr__(self, "min_disk_margin", float(dm))
         p = self.popsize
         if p is not None and (isinstance(p, bool) or not isinstance(p, (int, np.integer))
@@ -638,7 +639,7 @@ class TuneSpec:
     def _margin_loops(self) -> tuple[str, ...]:
         from hfvctl.stability import margin_loops
 
-        return margin_loops(self.base_preset)
+        return ("delta_e", "Phi") if self.is_factory else margin_loops(self.base_preset)
 
 
 def nominal_scenario(spec: TuneSpec, design: Design):
@@ -700,17 +701,34 @@ def evaluate_model(spec: TuneSpec, task) -> dict:
     return record
 
 
-def _margin_robustness(spec: TuneSpec, design: ControllerParams, row: dict) -> float:
-    """Write the design's disk margins into ``row``; their robustness (α_min − A)/A."""
-    from hfvctl.stability import SERVO_TAU, design_margins, integral_stability
+def _margin_robustness(spec: TuneSpec, design: Design, row: dict) -> float:
+    """Write the design's disk margins into ``row``; their robustness (α_min − A)/A.
+
+    A preset's are those of its linear part (``hfvctl stability``), a factory's those of
+    its closed loop linearised at trim (``hfvctl stability --controller``)."""
+    from hfvctl.stability import (
+        SERVO_TAU,
+        closed_loop_report,
+        design_margins,
+        integral_stability,
+    )
 
     try:
         # a disk margin is read off the sensitivity; it means nothing if the loop is unstable
-        stable = integral_stability(design, servo_tau=SERVO_TAU).stable
-        alphas = {loop: m.disk_margin if stable else 0.0
-                  for loop, m in design_margins(design, servo_tau=SERVO_TAU).items()}
-    except (ValueError, np.linalg.LinAlgError):  # no trim or linearisation: no margin
+        if isinstance(design, FactoryDesign):
+            from hfvctl.closedloop import ClosedLoopSpec
+
+            report = closed_loop_report(ClosedLoopSpec(
+                controller=design.controller, controller_kwargs=design.kwargs), SERVO_TAU)
+            alphas = {loop: 0.0 if report["unstable"] else report["margins"][loop]
+                      ["disk_margin"] for loop in spec._margin_loops}
+        else:
+            stable = integral_stability(design, servo_tau=SERVO_TAU).stable
+            alphas = {loop: m.disk_margin if stable else 0.0
+                      for loop, m in design_margins(design, servo_tau=SERVO_TAU).items()}
+    except (ValueError, np.linalg.LinAlgError):  # no trim, not at rest: no margin
         alphas = {}
+    alphas = {loop: a for loop, a in alphas.items() if loop in spec._margin_loops}
     row.update({f"disk_margin.{loop}": alphas.get(loop, math.nan)
                 for loop in spec._margin_loops})
     smallest = min(alphas.values(), default=math.nan)

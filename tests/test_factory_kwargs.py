@@ -259,6 +259,29 @@ def test_the_tuned_scenario_reruns_through_simulate_to_the_nominal_row(tmp_path)
     assert _rows(tmp_path / "serial") == _rows(out)
 
 
+def test_a_factory_tune_s_margin_requirement_reads_its_closed_loop_margins(tmp_path):
+    from hfvctl.closedloop import ClosedLoopSpec
+    from hfvctl.stability import closed_loop_margins
+
+    common = {**_COMMON, "budget": 3, "popsize": 3, "models": 1}
+    spec = TuneSpec(tunables=_KW, controller=FACTORY, min_disk_margin=0.9, **common)
+    res = tune(spec, tmp_path / "t", validation=0)
+    nominal = [r for r in _rows(tmp_path / "t") if r["model_kind"] == "nominal"]
+    assert len(nominal) == spec.budget
+    for r in nominal:
+        kwargs = {"h_k": r["x.kw.h_k"], "V_k": r["x.kw.V_k"]}
+        want = closed_loop_margins(ClosedLoopSpec(controller=FACTORY, controller_kwargs=kwargs))
+        for loop in ("delta_e", "Phi"):
+            assert r[f"disk_margin.{loop}"] == pytest.approx(want[loop].disk_margin,
+                                                             rel=1e-12)
+        smallest = min(want[loop].disk_margin for loop in ("delta_e", "Phi"))
+        assert r["rho_margin"] == pytest.approx((smallest - 0.9) / 0.9, rel=1e-12)
+        assert r["rho"] == min(r["rho_margin"], r["rho_1"], r["rho_2"])
+        # a candidate whose margin misses the bound is not feasible, whatever its runs
+        assert res.scores[r["evaluation"]].feasible <= (r["rho_margin"] >= 0)
+    assert "disk_margin.h" not in nominal[0]  # a factory's loops are broken at the commands
+
+
 def test_an_int_tunable_gives_each_integer_an_equal_share_and_starts_on_its_value():
     (t,) = parse_tunables({"kw": {"n": [1, 4, "int"]}})
     u = (np.arange(40_000) + 0.5) / 40_000
@@ -323,7 +346,8 @@ def _toml_table(text):
      "lies outside [0.1, 1]"),
     ('kw.h_k = [0.1, 1.0]', ["--controller", FACTORY, "--controller-kwarg", "h_k=\"a\""],
      "is not a number"),
-    ('kw.h_k = [0.1, 1.0]', ["--controller", FACTORY, "--min-disk-margin", "0.5"], "'aatc'"),
+    ('kw.h_k = [0.1, 1.0]', ["--controller", "catc", "--min-disk-margin", "0.5"],
+     "has a preset"),
     ('kw.h-k = [0.1, 1.0]', ["--controller", FACTORY], "unknown tunable field 'kw.h-k'"),
     ('kw.h_k = [0.0, 1.0, "log"]', ["--controller", FACTORY], "above 0"),
     ('kw.h_k = [1.5, 4, "int"]', ["--controller", FACTORY], "integer bounds"),

@@ -61,7 +61,8 @@ def add_parser(sub, run_options) -> None:
                          "(the baseline)")
     sp.add_argument("--min-disk-margin", type=float, default=0.0, metavar="ALPHA",
                     help="hard requirement: every linear loop of the candidate (hfvctl "
-                         "stability) has a disk margin >= ALPHA, e.g. 0.6; 0: none")
+                         "stability; a factory's: hfvctl stability --controller) has a disk "
+                         "margin >= ALPHA, e.g. 0.6; 0: none")
     sp.add_argument("--validate", type=int, default=200, metavar="N",
                     help="held-out samples (another seed) the result is validated on; 0: none")
     sp.add_argument("--validation-seed", type=int, default=None,
