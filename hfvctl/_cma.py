@@ -11,13 +11,17 @@ import numpy as np
 
 def ask_tell(x0: np.ndarray, sigma0: float, bounds: tuple[float, float], seed: int,
              evaluate: Callable[[list[np.ndarray]], Sequence[float]],
-             remaining: Callable[[], int], popsize: int | None = None) -> None:
+             remaining: Callable[[], int], popsize: int | None = None,
+             minstd: Sequence[float] | None = None) -> None:
     """Minimise by CMA-ES from ``x0`` inside ``bounds`` until ``remaining()`` is 0.
 
     ``evaluate(population)`` returns the cost of each candidate in order; fewer when the
     budget ends inside the generation (then nothing more is told). pycma draws from
     numpy's global generator: it gets its own, seeded by ``seed``, and the caller's is left
-    untouched, so a study is a pure function of its spec.
+    untouched, so a study is a pure function of its spec. ``minstd``: the smallest step
+    size per coordinate (pycma's option; 0 for none), which keeps a coordinate that is
+    rounded to an integer from collapsing onto one value before it has compared its
+    neighbours.
     """
     import cma
 
@@ -26,6 +30,8 @@ def ask_tell(x0: np.ndarray, sigma0: float, bounds: tuple[float, float], seed: i
             "tolstagnation": 10**9}
     if popsize:
         opts["popsize"] = popsize
+    if minstd is not None and any(m > 0 for m in minstd):
+        opts["minstd"] = [float(m) for m in minstd]
     outer = np.random.get_state()
     try:
         es = cma.CMAEvolutionStrategy(x0, sigma0, opts)

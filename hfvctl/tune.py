@@ -91,6 +91,7 @@ UNFINISHED = 100.0
 #: Optimisers of :attr:`TuneSpec.optimiser`.
 OPTIMISERS = ("cma", "random")
 _SCALES = ("lin", "log", "int")
+_INT_MINSTD = 0.2  # pycma's integer_std_lower_bound_limit, in integer steps
 _STAGE_NUMERIC = ("k", "varsigma", "r", "c", "error_scale", "iota_floor", "Nhat0", "ki")
 _TOP_NUMERIC = ("iota_num", "iota_offset", "iota0")
 #: Prefix of a tunable keyword argument of a factory of your own (``kw.gain``).
@@ -903,8 +904,13 @@ def _run_cma(spec: TuneSpec, cand: _Candidates) -> None:
     if x0.size == 1:  # pycma needs two dimensions: a one-field tune is a 1-D scipy search
         _run_scalar(spec, cand)
         return
+    # an integer's share of the unit line is 1/count: keep the step at least pycma's own
+    # integer floor (0.2 of an integer step, integer_std_lower_bound_limit) so the search
+    # keeps comparing neighbouring integers instead of sitting on a plateau
+    minstd = [_INT_MINSTD / (t.high - t.low + 1) if t.scale == "int" else 0.0
+              for t in spec.tunables]
     ask_tell(x0, spec.sigma0, (0.0, 1.0), spec.seed + 1, cand, lambda: cand.remaining,
-             spec.popsize)
+             spec.popsize, minstd)
 
 
 def _popsize(spec: TuneSpec) -> int:
@@ -919,6 +925,18 @@ def _run_random(spec: TuneSpec, cand: _Candidates) -> None:
 
 def _run_scalar(spec: TuneSpec, cand: _Candidates) -> None:
     from scipy.optimize import minimize_scalar
+
+    (t,) = spec.tunables
+    if t.scale == "int":
+        # a line search on a staircase re-runs the same integer: try each once instead,
+        # nearest the start first (the start itself is candidate 0)
+        start = t.value(float(np.clip(spec.start()[0], 0.0, 1.0)))
+        for n in sorted(range(int(t.low), int(t.high) + 1), key=lambda n: (abs(n - start), n)):
+            if cand.remaining <= 0:
+                return
+            if n != start:
+                cand([[t.unit(n)]])
+        return
 
     class Done(Exception):
         pass

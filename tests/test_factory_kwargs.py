@@ -320,6 +320,40 @@ def test_a_tune_of_an_int_keyword_argument_hands_the_factory_ints(tmp_path):
     assert float(builtin["e_h"][-1]) == pytest.approx(best_nominal["e_h_final"], rel=1e-9)
 
 
+def test_a_one_field_int_tune_tries_each_integer_once_nearest_the_start_first(tmp_path):
+    spec = TuneSpec(tunables=parse_tunables({"kw": {"h_k_tenths": [1, 6, "int"]}}),
+                    controller="userblocks.blocks:aatc_tenths",
+                    controller_kwargs={"h_k_tenths": 2}, **{**_COMMON, "budget": 10,
+                                                            "models": 1})
+    res = tune(spec, tmp_path / "t", validation=0)
+    # six integers, six candidates (not the ten of the budget: a seventh would repeat one)
+    assert [d.kwargs["h_k_tenths"] for d in res.designs] == [2, 1, 3, 4, 5, 6]
+    assert tune(spec, tmp_path / "t", validation=0).ran == 0
+
+
+def test_an_int_coordinate_keeps_comparing_neighbours_under_cma():
+    """A staircase in x1 (4 integers, the best the second, away from the bounds) and a bowl
+    in x0: without a floor on its step size CMA-ES shrinks x1's spread to nothing once it
+    sits on one step (seeds 1-11: 0.0005-0.007); with the floor (0.2 of an integer step,
+    0.05) x1's samples keep that spread (0.050-0.065), so neighbours are still tried."""
+    from hfvctl._cma import ask_tell
+
+    def spread(minstd):
+        pops = []
+
+        def evaluate(pop):
+            pops.append(np.array(pop))
+            return [(p[0] - 0.3) ** 2 + 0.01 * abs(min(3, int(p[1] * 4)) - 1) for p in pop]
+
+        ask_tell(np.array([0.5, 0.6]), 0.2, (0.0, 1.0), 7, evaluate,
+                 lambda: 400 - sum(len(p) for p in pops), 8, minstd)
+        return float(np.mean([np.std(p[:, 1]) for p in pops[-10:]]))
+
+    floor = 0.2 / 4
+    assert spread([0.0, floor]) >= 0.7 * floor
+    assert spread(None) < 0.2 * floor
+
+
 @pytest.mark.parametrize("tunables, words", [
     ('kw.n = [1.5, 4, "int"]', "integer bounds"),
     ('h.k = [1, 4, "int"]', "keyword arguments (kw.NAME)"),
