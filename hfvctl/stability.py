@@ -14,6 +14,12 @@ integral state I_s of every stage whose k_i > 0 (still N̂ = 0, c = 0) and
 :func:`loop_margins` breaks that loop at a plant input (δe or Φ) and
 returns python-control's gain, phase and disk margins there.
 
+Any closed loop (CATC, LQR, a block of your own) has the same margins by
+another route: :func:`closed_loop_margins` linearises the python-control
+system the simulations run, at its initial state, and reads each loop off
+the map from a perturbation of a command to that command. For an AATC
+design's linear part the two routes agree to 1e-8 (tests).
+
 Examples
 --------
 >>> from hfvctl.stability import local_stability
