@@ -634,8 +634,13 @@ def test_margins_where_the_polynomial_method_warns_match_the_frequency_response(
     from hfvctl.stability import SERVO_TAU, loop_margins
 
     design = load_preset(Path(__file__).parents[1] / "analysis" / "results" / preset_file)
+    from scipy.signal import BadCoefficients
+
     with warnings.catch_warnings():
-        warnings.simplefilter("error")
+        # the two warnings this is about (not a library's DeprecationWarning on a newer
+        # NumPy, which is not ours to fix)
+        warnings.simplefilter("error", RuntimeWarning)
+        warnings.simplefilter("error", BadCoefficients)
         m = loop_margins(design, "h", servo_tau=SERVO_TAU)
     gm, pm, _, wpc, wgc, _ = ct.stability_margins(
         ct.frd(m.loop_transfer, np.logspace(-3, 3, 20000)))

@@ -4,6 +4,7 @@ by hand (:func:`hfvctl.stability.linear_loop`, a second implementation of the la
 the LQR design's own margins (its design-model matrices and gain)."""
 
 import json
+import warnings
 
 import numpy as np
 import pytest
@@ -96,7 +97,11 @@ def test_the_cli_prints_the_report_and_refuses_in_one_line(capsys):
     for argv, words in ((["--controller", "aatc", "--preset", "paper"], "not at rest"),
                         (["--controller-kwarg", "h_k=1"], "needs --controller"),
                         (["--controller", "nosuch"], "unknown controller 'nosuch'")):
-        assert main(["stability", *argv]) == 2
+        with warnings.catch_warnings():
+            # pytest shows libraries' DeprecationWarnings (python-control's on NumPy 2.5),
+            # which a console run hides by Python's default filters
+            warnings.simplefilter("ignore", DeprecationWarning)
+            assert main(["stability", *argv]) == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and words in err[0], err
 
