@@ -355,21 +355,34 @@ class ClosedLoopSpec:
             specs = apply_actuator_overrides(specs, self.actuator_overrides)
         return specs
 
-    def build(self, name: str = "closed_loop") -> ct.InterconnectedSystem:
-        """Join the blocks with :func:`control.interconnect` by signal name."""
+    def build(self, name: str = "closed_loop", perturb_commands: bool = False
+              ) -> ct.InterconnectedSystem:
+        """Join the blocks with :func:`control.interconnect` by signal name.
+
+        ``perturb_commands``: two more inputs first, ``w_Phi`` and ``w_delta_e``, added to
+        the commands before the actuators (where a loop is broken for its margins)."""
+        actuators = [self.actuator_systems[s] for s in _SIGNALS]
+        inputs = list(EXTERNAL_INPUTS)
+        if perturb_commands:
+            actuators = [a.copy(a.name) for a in actuators]
+            for a, s in zip(actuators, _SIGNALS):
+                a.update_names(inputs=[f"{s}_cmd_perturbed"])
+            actuators += [ct.summing_junction([f"{s}_cmd", f"w_{s}"], f"{s}_cmd_perturbed",
+                                              name=f"{s}_perturbation") for s in _SIGNALS]
+            inputs = [f"w_{s}" for s in _SIGNALS] + inputs
         blocks = [
             reference_filter("V", self.filters),
             reference_filter("h", self.filters),
             self.controller_system,
-            *(self.actuator_systems[s] for s in _SIGNALS),
+            *actuators,
             hfv_plant(self.params, disturbance_inputs=True),
         ]
         if is_custom_controller(self.controller):
             blocks.insert(3, tracking_errors())
         outputs = list(self.output_labels)
         # a block of your own need not read every signal the loop offers
-        return ct.interconnect(blocks, inplist=list(EXTERNAL_INPUTS),
-                               inputs=list(EXTERNAL_INPUTS), outlist=outputs, outputs=outputs,
+        return ct.interconnect(blocks, inplist=inputs, inputs=inputs, outlist=outputs,
+                               outputs=outputs,
                                check_unused=not is_custom_controller(self.controller),
                                name=name)
 

@@ -398,40 +398,23 @@ def closed_loop_linearisation(spec, servo_tau: float = SERVO_TAU, t: float = 0.0
         If the loop is not at rest at its initial state (which state moves, how fast):
         a controller of your own that does not hold the trim with its states at zero.
     """
-    from hfvctl.closedloop import (
-        _SIGNALS,
-        EXTERNAL_INPUTS,
-        is_custom_controller,
-        tracking_errors,
-    )
-    from hfvctl.reference import reference_filter
+    import dataclasses
 
-    servos, sums = [], []
-    for sig in _SIGNALS:
-        sums.append(ct.summing_junction([f"{sig}_cmd", f"w_{sig}"], f"{sig}_cmd_total",
-                                        name=f"{sig}_perturbation"))
-        servos.append(ct.ss([[-1.0 / servo_tau]], [[1.0 / servo_tau]], [[1.0]], [[0.0]],
-                            inputs=[f"{sig}_cmd_total"], outputs=[sig], states=["lag"],
-                            name=f"{sig}_servo") if servo_tau > 0 else
-                      ct.ss([], [], [], [[1.0]], inputs=[f"{sig}_cmd_total"], outputs=[sig],
-                            name=f"{sig}_servo"))
-    blocks = [reference_filter("V", spec.filters), reference_filter("h", spec.filters),
-              spec.controller_system, *sums, *servos,
-              hfv_plant(spec.params, disturbance_inputs=True)]
-    if is_custom_controller(spec.controller):
-        blocks.insert(3, tracking_errors())
-    inputs = ["w_Phi", "w_delta_e", *EXTERNAL_INPUTS]
-    outputs = ["Phi_cmd", "delta_e_cmd"]
-    loop = ct.interconnect(blocks, inplist=inputs, inputs=inputs, outlist=outputs,
-                           outputs=outputs, check_unused=False, name="linearised_loop")
-    x0 = spec.initial_state(loop, skip_unknown=True)
+    from hfvctl.closedloop import _SIGNALS, EXTERNAL_INPUTS
+
+    def lag(signal):
+        if servo_tau > 0:
+            return ct.ss([[-1.0 / servo_tau]], [[1.0 / servo_tau]], [[1.0]], [[0.0]],
+                         inputs=[f"{signal}_cmd"], outputs=[signal], states=["lag"])
+        return ct.ss([], [], [], [[1.0]], inputs=[f"{signal}_cmd"], outputs=[signal])
+
+    linear = dataclasses.replace(spec, actuator_blocks={s_: lag(s_) for s_ in _SIGNALS})
+    loop = linear.build("linearised_loop", perturb_commands=True)
+    x0 = linear.initial_state(loop)  # a lag starts at the first command, the servo at rest
     labels = list(loop.state_labels)
-    for sig, u in zip(_SIGNALS, spec.initial_commands()):
-        if f"{sig}_servo_lag" in labels:
-            x0[labels.index(f"{sig}_servo_lag")] = u
     held = np.zeros(len(EXTERNAL_INPUTS))
     held[:2] = spec.trim.V, spec.trim.h
-    u0 = np.concatenate([np.zeros(2), held])
+    u0 = np.concatenate([np.zeros(len(_SIGNALS)), held])
     dx = np.asarray(loop.dynamics(t, x0, u0), float)
     moving = np.abs(dx) / np.maximum(np.abs(x0), 1.0)
     if not np.all(moving <= REST_TOLERANCE):
@@ -440,12 +423,14 @@ def closed_loop_linearisation(spec, servo_tau: float = SERVO_TAU, t: float = 0.0
                         f"d{labels[k]}/dt = {dx[k]:.3g} at {labels[k]} = {x0[k]:.6g}; a "
                         "linearisation needs an equilibrium (does the controller hold the "
                         "trim command with its states at their initial values?)")
+    rows = [list(loop.output_labels).index(f"{s_}_cmd") for s_ in _SIGNALS]
     A = central_jacobian(lambda z: loop.dynamics(t, z, u0), x0)
     B = central_jacobian(lambda w: loop.dynamics(t, x0, np.concatenate([w, held])), u0[:2])
-    C = central_jacobian(lambda z: loop.output(t, z, u0), x0)
-    D = central_jacobian(lambda w: loop.output(t, x0, np.concatenate([w, held])), u0[:2])
-    return ct.ss(A, B, C, D, states=labels, inputs=["w_Phi", "w_delta_e"], outputs=outputs,
-                 name="linearised_loop")
+    C = central_jacobian(lambda z: np.asarray(loop.output(t, z, u0))[rows], x0)
+    D = central_jacobian(lambda w: np.asarray(loop.output(t, x0, np.concatenate([w, held])))
+                         [rows], u0[:2])
+    return ct.ss(A, B, C, D, states=labels, inputs=["w_Phi", "w_delta_e"],
+                 outputs=[f"{s_}_cmd" for s_ in _SIGNALS], name="linearised_loop")
 
 
 def closed_loop_margins(spec, servo_tau: float = SERVO_TAU, t: float = 0.0,

@@ -114,8 +114,8 @@ class Tunable:
     """Upper bound [the field's unit], > ``low``."""
     scale: str = "lin"
     """``lin``, ``log`` (searched in log10; needs 0 < low) or ``int`` (a ``kw.NAME`` only,
-    integer bounds: searched as ``lin`` and rounded to the nearest integer, which the
-    factory receives as an ``int``)."""
+    integer bounds: the unit line cut into one equal share per integer, which the factory
+    receives as an ``int``)."""
 
     def __post_init__(self) -> None:
         stage, _, name = self.field.partition(".")
