@@ -442,7 +442,12 @@ def closed_loop_margins(spec, servo_tau: float = SERVO_TAU, t: float = 0.0,
     command c_j = −L_j (c_j + w_j). For an AATC design's linear part this is the
     :func:`loop_margins` of ``delta_e`` and ``Phi`` by another route (tests).
     """
-    T = closed_loop_linearisation(spec, servo_tau, t)
+    return _command_margins(closed_loop_linearisation(spec, servo_tau, t), omega)
+
+
+def _command_margins(T: ct.StateSpace, omega: np.ndarray | None = None
+                     ) -> dict[str, LoopMargins]:
+    """:func:`closed_loop_margins` of a linearisation ``T`` already made."""
     out = {}
     for loop in ("delta_e", "Phi"):
         j = T.output_labels.index(f"{loop}_cmd")
@@ -465,7 +470,7 @@ def closed_loop_report(spec, servo_tau: float = SERVO_TAU, t: float = 0.0) -> di
     ev = ev[np.argsort(-ev.real, kind="stable")]
     unstable, neutral = int(np.sum(ev.real > NEUTRAL)), int(np.sum(np.abs(ev.real) <= NEUTRAL))
     margins = {} if unstable else {
-        loop: m.as_dict() for loop, m in closed_loop_margins(spec, servo_tau, t).items()}
+        loop: m.as_dict() for loop, m in _command_margins(T).items()}
     return {"controller": str(spec.controller), "servo_tau": servo_tau, "t": t,
             "states": list(T.state_labels), "unstable": unstable, "neutral": neutral,
             "eigenvalues": [{"real": float(e.real), "imag": float(e.imag)} for e in ev],
