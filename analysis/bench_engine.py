@@ -313,13 +313,20 @@ def _child_phases(a) -> None:
     import hfvctl.tracing as tr
     import hfvctl.trim as trim_mod
 
+    try:  # the engine entry; a checkout from before it ran these steps in scenarios
+        import hfvctl.engine as en
+        engine = ((en, "trace", "tracing.trace"), (en, "compare", "tracing.verify"),
+                  (en, "integrate", "integrate"),
+                  (en, "_mapped_outputs", "output_function_build"))
+    except ImportError:
+        engine = ((tr, "trace", "tracing.trace"), (tr, "verify", "tracing.verify"),
+                  (sm, "integrate", "integrate"),
+                  (sm, "_mapped_outputs", "output_function_build"))
     acc: dict = {}
     for owner, name, label in ((trim_mod, "trim_cruise", "trim"),
                                (cl.ClosedLoopSpec, "build", "ClosedLoopSpec.build"),
-                               (tr, "trace", "tracing.trace"), (tr, "verify", "tracing.verify"),
+                               *engine,
                                (ig, "_build_integrator", "integrator_build"),
-                               (sm, "integrate", "integrate"),
-                               (sm, "_mapped_outputs", "output_function_build"),
                                (sm, "_package", "outputs_and_package"),
                                (sm, "run", "run"), (cli, "_scenario", "cli_scenario"),
                                (cli, "_write_run", "write_csv_metrics"),

@@ -465,7 +465,8 @@ class CompiledProblem:
 
     @property
     def constant_inputs(self) -> bool:
-        return self.T.size == 2 and bool(np.all(self.U[:, 0] == self.U[:, 1]))
+        """The same inputs at every grid point (on any grid)."""
+        return bool(np.all(self.U == self.U[:, :1]))
 
     def inputs_on(self, t: np.ndarray) -> np.ndarray:
         """Inputs at the times ``t`` (shape ``(ninputs, t.size)``), linear on the grid."""
@@ -474,8 +475,6 @@ class CompiledProblem:
 
     def use_jit(self) -> bool:
         """Whether this run compiles its graph to machine code (see :attr:`jit`)."""
-        if not self.constant_inputs:  # the input grid is baked in: one build per run
-            return False
         return _JIT_PREFERRED[0] if self.jit is None else bool(self.jit)
 
     def inputs_at(self, t: float) -> np.ndarray:
@@ -571,23 +570,30 @@ def _grid_key(tau: np.ndarray) -> bytes:
 def _build_integrator(problem: CompiledProblem, tau: np.ndarray, settings: SolverSettings,
                       method: str, scale: np.ndarray, abstol: float, constant: bool,
                       jit: bool = False):
-    """CVODES over the relative grid ``tau`` (first point 0): ``F(x0=z0, p=[params, u, t0])``."""
+    """CVODES over the relative grid ``tau`` (first point 0).
+
+    ``F(x0=z0, p=[params, u, t0])`` for constant inputs, else
+    ``F(x0=z0, p=[params, T, U, t0])``: the input grid and its values are parameters of a
+    linear interpolant in the graph (extrapolating as python-control does), so one
+    integrator serves every run and chunk whose grid has as many points.
+    """
     from hfvctl.tracing import casadi_module
 
     ca = casadi_module()
     tr = problem.traced
     n, nu, npar = tr.nstates, problem.U.shape[0], tr.nparams
+    nT = problem.T.size
     tau_s = ca.SX.sym("tau")
     z = ca.SX.sym("z", n)
-    P = ca.SX.sym("P", npar + (nu if constant else 0) + 1)
+    P = ca.SX.sym("P", npar + (nu if constant else nT * (nu + 1)) + 1)
     t = P[-1] + tau_s
     S = ca.DM(scale)
     x = S * z
     if constant:
         u = P[npar:npar + nu]
-    else:  # the input grid baked into the graph (one integrator per run)
-        interp = ca.interpolant("inputs", "linear", [problem.T], problem.U.T.ravel())
-        u = interp(t)
+    else:
+        interp = ca.interpolant("inputs", "linear", [nT], nu)
+        u = interp(t, P[npar:npar + nT], P[npar + nT:npar + nT * (nu + 1)])
     dx, _ = tr.function(t, x, u, P[:npar])
     ode = dx / S
     if problem.envelope_indices is not None:
@@ -639,15 +645,16 @@ def _jit_build(make, opts: dict):
         os.chdir(cwd)
 
 
-def _integrator(problem, tau, settings, method, scale, abstol, jit):
-    constant = problem.constant_inputs
-    key = (problem.traced.key or id(problem.traced), _grid_key(tau), settings, method,
-           scale.tobytes(), abstol, problem.envelope_indices, problem.envelope_bounds,
-           problem.U.shape[0], jit)
-    if constant and problem.traced.key is not None and key in _INTEGRATORS:
+def _integrator(problem, tau, settings, method, scale, abstol, jit, constant):
+    key = (problem.traced.key, _grid_key(tau), settings, method, scale.tobytes(), abstol,
+           problem.envelope_indices, problem.envelope_bounds, problem.U.shape[0],
+           constant or problem.T.size, jit)
+    if problem.traced.key is not None and key in _INTEGRATORS:
         return _INTEGRATORS[key]
     F = _build_integrator(problem, tau, settings, method, scale, abstol, constant, jit)
-    if constant and problem.traced.key is not None:
+    if problem.traced.key is not None:
+        if len(_INTEGRATORS) > 256:
+            _INTEGRATORS.clear()
         _INTEGRATORS[key] = F
     return F
 
@@ -692,26 +699,34 @@ def _integrate_cvodes(problem: CompiledProblem, x0, t_eval, settings, method, at
     stats = {"rhs_calls": 0, "jacobians": 0, "steps": 0, "root_calls": 0, "chunks": 0,
              "fallback_samples": 0, "engine": "casadi-cvodes"}
     status, message, event, k_done = "ok", "reached t_final", None, 0
-    u_const = problem.U[:, 0] if constant else np.zeros(0)
+    inputs = problem.U[:, 0] if constant else np.concatenate([problem.T, problem.U.T.ravel()])
+    P = np.concatenate([problem.params, inputs, [0.0]])
     chunks = _chunks(t_eval)
     full = chunks[0][1] - chunks[0][0]
     jit = problem.use_jit()
     stats["jit"] = jit
     dt = float(t_eval[1] - t_eval[0])
+    # one test of the whole grid: on a uniform one every full chunk is the same integrator
+    uniform = bool(np.allclose(np.diff(t_eval), dt, rtol=0,
+                               atol=1e-9 * max(1.0, full * dt) / max(full, 1)))
+    canonical = np.arange(full + 1) * dt
+    F_full = None
     with _CtrlC() as ctrl_c:
         for i0, i1 in chunks:
             t0 = float(t_eval[i0])
-            tau = t_eval[i0:i1 + 1] - t0
-            uniform = i1 - i0 == full and np.allclose(tau, np.arange(full + 1) * dt, rtol=0,
-                                                      atol=1e-9 * max(1.0, tau[-1]))
-            if uniform:  # one canonical grid, so every chunk reuses the same integrator
-                tau = np.arange(full + 1) * dt
-            F = _integrator(problem, tau, settings, method, scale, abstol, jit and uniform)
-            P = np.concatenate([problem.params, u_const, [t0]])
+            if uniform and i1 - i0 == full:
+                if F_full is None:
+                    F_full = _integrator(problem, canonical, settings, method, scale, abstol,
+                                         jit, constant)
+                F = F_full
+            else:
+                F = _integrator(problem, t_eval[i0:i1 + 1] - t0, settings, method, scale,
+                                abstol, jit and uniform, constant)
+            P[-1] = t0
             crossed_at = None
             try:
                 res = F(x0=xs[i0] / scale, p=P)
-                X = np.array(res["xf"]) * scale[:, None]
+                X = res["xf"].full() * scale[:, None]
                 st = F.stats()
                 stats["chunks"] += 1
                 stats["rhs_calls"] += int(st.get("nfevals", 0))

@@ -47,7 +47,6 @@ from hfvctl.disturbances import Disturbances
 from hfvctl.envelope import Envelope
 from hfvctl.integrate import (
     METHODS,
-    CompiledProblem,
     Integration,
     OdeProblem,
     SolverSettings,
@@ -57,6 +56,7 @@ from hfvctl.integrate import (
     interpolate_inputs,
 )
 from hfvctl.params import HFVParams
+from hfvctl.tracing import UntraceableWarning
 from hfvctl.trim import NoTrimError
 
 __all__ = ["SolverSettings", "Envelope", "Scenario", "SimulationResult", "run", "BACKENDS",
@@ -67,8 +67,6 @@ BACKENDS = ("compiled", "interconnect")
 BACKEND_ALIASES = {"fast": "compiled"}
 
 
-class UntraceableWarning(UserWarning):
-    """A loop with a block that does not trace runs on python-control's ``dynamics``."""
 
 
 #: Most output samples (t_final × sample_rate) a run may hold: each costs 536 bytes (t, 27
@@ -370,78 +368,6 @@ def _interconnect_problem(spec: ClosedLoopSpec, T_in: np.ndarray, U: np.ndarray,
             {"rhs": "python-control dynamics"})
 
 
-_VERIFIED: set = set()
-
-
-def _compiled_problem(spec: ClosedLoopSpec, T_in: np.ndarray, U: np.ndarray,
-                      envelope: Envelope, x0_of):
-    """The system traced (once per structure) with this run's parameter values, or ``None``."""
-    import warnings
-
-    from hfvctl.tracing import UntraceableBlock, parameter_values, trace, verify
-
-    sys = spec.build()
-    labels = tuple(sys.state_labels)
-    try:
-        traced = trace(sys)
-        if traced.key is None or traced.key not in _VERIFIED:
-            # a block that traced but computes something else on symbols is caught here
-            verify(traced, sys, 0.0, x0_of(sys), U[:, 0])
-            if traced.key is not None:
-                _VERIFIED.add(traced.key)
-    except UntraceableBlock as exc:
-        warnings.warn(f"{exc}; this loop runs on python-control's dynamics (slower): see "
-                      "hfvctl.tracing for what a block may do", UntraceableWarning, stacklevel=3)
-        return None
-    problem = CompiledProblem(traced, parameter_values(sys), T_in, U, envelope.indices(labels),
-                              envelope.bounds())
-
-    def outputs(t, x):
-        if not t.size:
-            return np.zeros((len(traced.output_labels), 0))
-        y = _mapped_outputs(traced, t.size, problem.use_jit())
-        n = t.size
-        # CasADi's buffers read and write numpy memory directly (column-major = the
-        # transposes here); converting a large DM to numpy element by element costs more
-        # than evaluating it
-        args = [np.ascontiguousarray(t.reshape(n, 1)), np.ascontiguousarray(x.T),
-                np.ascontiguousarray(problem.inputs_on(t).T),
-                np.ascontiguousarray(np.broadcast_to(problem.params, (n, problem.params.size)))]
-        out = np.empty((n, len(traced.output_labels)))
-        buf, evaluate = y.buffer()
-        for i, a in enumerate(args):
-            buf.set_arg(i, memoryview(a))
-        buf.set_res(0, memoryview(out))
-        evaluate()
-        return out.T
-
-    return problem, sys, labels, outputs, tuple(sys.output_labels), {"rhs": "compiled (CasADi)"}
-
-
-_MAPPED: dict = {}
-
-
-def _mapped_outputs(traced, n: int, jit: bool):
-    """The outputs over ``n`` samples at once (compiled to machine code with ``jit``)."""
-    key = (id(traced.function), n, jit)
-    # the value holds the function itself, so its id cannot be reused while cached
-    if key not in _MAPPED or _MAPPED[key][0] is not traced.function:
-        from hfvctl.integrate import _jit_build
-        from hfvctl.tracing import casadi_module
-
-        ca = casadi_module()
-        F = traced.function
-        args = [ca.SX.sym(nm, F.size1_in(i)) for i, nm in enumerate(("t", "x", "u", "p"))]
-        if jit:  # one compiled output function, looped over the samples by CasADi
-            y = _jit_build(lambda o: ca.Function("y", args, [F(*args)[1]], o), {})
-        else:
-            y = ca.Function("y", args, [F(*args)[1]])
-        if len(_MAPPED) > 64:
-            _MAPPED.clear()
-        _MAPPED[key] = (F, y.map(n))
-    return _MAPPED[key][1]
-
-
 def run(scenario: Scenario, backend: str = "compiled",
         progress: Callable[[float, float], None] | None = None,
         engine: str | None = None) -> SimulationResult:
@@ -483,17 +409,25 @@ def run(scenario: Scenario, backend: str = "compiled",
         return _no_trim(scenario, backend, str(exc), start)
     T_in, U = scenario.input_grid()
     commands = (scenario.V_c, scenario.h_c)
-    built = None
-    if backend == "compiled":
-        built = _compiled_problem(spec, T_in, U, scenario.envelope,
-                                  lambda sys: spec.initial_state(sys, commands=commands))
-        if built is None:
-            backend = "interconnect"
-    if built is None:
-        built = _interconnect_problem(spec, T_in, U, scenario.envelope)
-    problem, sys, labels, outputs, out_labels, extra = built
-    x0 = spec.initial_state(sys, commands=commands)
     s = scenario.solver
+    if backend == "compiled":
+        from hfvctl.engine import compiled_run
+
+        sys = spec.build()
+        labels = tuple(sys.state_labels)
+        x0 = spec.initial_state(sys, commands=commands)
+        env = scenario.envelope
+        done = compiled_run(sys, T_in, U, x0, scenario.output_grid(), s,
+                            atol=s.atol_for(labels), envelope=(env.indices(labels), env.bounds()),
+                            progress=progress, stacklevel=2)
+        if done is not None:
+            return _package(scenario, backend, done.integration, lambda t, x: done.outputs,
+                            tuple(sys.output_labels), labels,
+                            {**done.stats, "rhs": "compiled (CasADi)"}, start)
+        backend = "interconnect"
+    problem, sys, labels, outputs, out_labels, extra = _interconnect_problem(
+        spec, T_in, U, scenario.envelope)
+    x0 = spec.initial_state(sys, commands=commands)
     integ = integrate(problem, x0, scenario.output_grid(), s, atol=s.atol_for(labels),
                       progress=progress)
     return _package(scenario, backend, integ, outputs, out_labels, labels,

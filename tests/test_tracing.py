@@ -146,7 +146,8 @@ def _max_block(name="clipper"):
 def test_a_block_that_branches_on_a_signal_is_named_with_the_reason():
     exc = check_traceable(_max_block())
     assert isinstance(exc, UntraceableBlock)
-    assert exc.block == "clipper" and "Python `if`, `min`, `max`" in exc.reason
+    assert exc.block == "clipper" and "Python `if`" in exc.reason and "`max`" in exc.reason
+    assert "select" in str(exc) and "max(u[0], 0.1)" in str(exc)   # the fix and the line
 
 
 def test_a_true_algebraic_loop_is_refused():
