@@ -710,7 +710,7 @@ def _integrate_cvodes(problem: CompiledProblem, x0, t_eval, settings, method, at
     uniform = bool(np.allclose(np.diff(t_eval), dt, rtol=0,
                                atol=1e-9 * max(1.0, full * dt) / max(full, 1)))
     canonical = np.arange(full + 1) * dt
-    F_full = None
+    F_full = F_last = trigger = None
     with _CtrlC() as ctrl_c:
         for i0, i1 in chunks:
             t0 = float(t_eval[i0])
@@ -724,10 +724,18 @@ def _integrate_cvodes(problem: CompiledProblem, x0, t_eval, settings, method, at
                                 abstol, jit and uniform, constant)
             P[-1] = t0
             crossed_at = None
+            if F is not F_last:  # CasADi reads and writes numpy memory: no copy per element
+                F_last = F
+                buffer, trigger = F.buffer()
+                buffer.set_arg(2, memoryview(P))  # (x0, z0, p, ...): P is updated in place
+            z0 = np.ascontiguousarray(xs[i0] / scale)
+            X = np.empty((i1 - i0, n))
+            buffer.set_arg(0, memoryview(z0))
+            buffer.set_res(0, memoryview(X))
             try:
-                res = F(x0=xs[i0] / scale, p=P)
-                X = res["xf"].full() * scale[:, None]
-                st = F.stats()
+                trigger()
+                X = X.T * scale[:, None]
+                st = buffer.stats()
                 stats["chunks"] += 1
                 stats["rhs_calls"] += int(st.get("nfevals", 0))
                 stats["jacobians"] += int(st.get("nlinsetups", 0))

@@ -1137,8 +1137,7 @@ def compare(traced: TracedSystem, sys, points, params: dict | None = None,
         u = np.asarray(u, dtype=float)
         try:
             with np.errstate(all="ignore"):
-                d_ref = np.asarray(sys.dynamics(t, x, u, params), dtype=float)
-                y_ref = np.asarray(sys.output(t, x, u, params), dtype=float)
+                d_ref, y_ref = _own_evaluation(sys, t, x, u, params)
         except Exception:  # noqa: BLE001 - the system itself fails on floats there
             return math.inf
         F = traced.function(t, x, u, p)
@@ -1146,6 +1145,24 @@ def compare(traced: TracedSystem, sys, points, params: dict | None = None,
         if not math.isfinite(worst):
             return math.inf
     return worst
+
+
+def _own_evaluation(sys, t, x, u, params):
+    """``sys.dynamics`` and ``sys.output`` at one point, python-control's own code: for an
+    interconnection its ``_rhs`` and ``_out`` steps with the static signals found once."""
+    if not isinstance(sys, ct.InterconnectedSystem):
+        return (np.asarray(sys.dynamics(t, x, u, params), dtype=float),
+                np.asarray(sys.output(t, x, u, params), dtype=float))
+    sys._update_params(params)
+    ulist, ylist = sys._compute_static_io(t, x, u)
+    dx = np.zeros(sys.nstates)
+    ix = iu = 0
+    for sub in sys.syslist:
+        if sub.nstates:
+            dx[ix:ix + sub.nstates] = sub._rhs(t, x[ix:ix + sub.nstates],
+                                               ulist[iu:iu + sub.ninputs])
+        ix, iu = ix + sub.nstates, iu + sub.ninputs
+    return dx, np.asarray(sys.output_map @ ylist, dtype=float)
 
 
 def nearby_points(t: float, x, u, n: int = 2) -> list:
