@@ -697,7 +697,7 @@ def _integrate_cvodes(problem: CompiledProblem, x0, t_eval, settings, method, at
     xs[0] = x0
     report = _Progress(progress, float(t_eval[-1]))
     stats = {"rhs_calls": 0, "jacobians": 0, "steps": 0, "root_calls": 0, "chunks": 0,
-             "fallback_samples": 0, "engine": "casadi-cvodes"}
+             "fallback_samples": 0, "engine": "casadi-cvodes", "cvodes_s": 0.0}
     status, message, event, k_done = "ok", "reached t_final", None, 0
     inputs = problem.U[:, 0] if constant else np.concatenate([problem.T, problem.U.T.ravel()])
     P = np.concatenate([problem.params, inputs, [0.0]])
@@ -733,7 +733,9 @@ def _integrate_cvodes(problem: CompiledProblem, x0, t_eval, settings, method, at
             buffer.set_arg(0, memoryview(z0))
             buffer.set_res(0, memoryview(X))
             try:
+                t_call = time.perf_counter()
                 trigger()
+                stats["cvodes_s"] += time.perf_counter() - t_call
                 X = X.T * scale[:, None]
                 st = buffer.stats()
                 stats["chunks"] += 1

@@ -65,7 +65,8 @@ def _warn(text: str, stacklevel: int) -> None:
 def input_output_response(sys, timepts=None, inputs=0., initial_state=0., params=None,
                           ignore_errors=False, transpose=False, return_states=False,
                           squeeze=None, solve_ivp_kwargs=None, evaluation_times="T",
-                          *, rtol: float | None = None, atol=None, **kwargs):
+                          *, rtol: float | None = None, atol=None, jit: bool | None = None,
+                          **kwargs):
     """Simulate ``sys`` as :func:`control.input_output_response` does, compiled.
 
     Parameters
@@ -88,6 +89,10 @@ def input_output_response(sys, timepts=None, inputs=0., initial_state=0., params
     rtol, atol : float, optional
         Tolerances (default :data:`DEFAULT_RTOL`, :data:`DEFAULT_ATOL`); ``atol`` may be
         one per state. They take precedence over ``solve_ivp_kwargs``.
+    jit : bool, optional
+        Compile the graph to machine code with gcc (once per structure and process:
+        ≈ 0.5-2 s, then ≈ 3x faster per call); default: if the process asked for it
+        (:func:`hfvctl.integrate.prefer_jit`).
 
     Returns
     -------
@@ -121,6 +126,7 @@ def input_output_response(sys, timepts=None, inputs=0., initial_state=0., params
         return TimeResponseList([
             input_output_response(s, T, U, X0, params, ignore_errors, transpose, return_x,
                                   squeeze, solve_ivp_kwargs, t_eval, rtol=rtol, atol=atol,
+                                  jit=jit,
                                   **({"solve_ivp_method": method} if method else {}))
             for s in sys])
     if not isinstance(sys, ct.NonlinearIOSystem):
@@ -161,7 +167,7 @@ def input_output_response(sys, timepts=None, inputs=0., initial_state=0., params
         else np.concatenate([[start], t_eval])
     if grid.size < 2:
         grid = np.array([start, start + max(float(T[-1]) - start, 1e-12)])
-    run = compiled_run(sys, T, U, X0, grid, settings, params=params, atol=a_tol,
+    run = compiled_run(sys, T, U, X0, grid, settings, params=params, atol=a_tol, jit=jit,
                        stacklevel=2)
     if run is None:
         resp = ct.input_output_response(sys, **_reference_args(reference, rtol, atol))
@@ -225,8 +231,8 @@ def _arguments(sys, T, U, X0, t_eval, ivp):
         raise ValueError("Parameter `timepts`: must be a 1D array")
     if not np.all(np.isfinite(T)):
         raise ValueError("Parameter `timepts`: values must be finite")
-    if T.size > 1 and np.any(np.diff(T) <= 0):
-        raise ValueError("Parameter `timepts`: values must be increasing")
+    if T.size > 1 and np.any(np.diff(T) <= 0):  # solve_ivp's words, as python-control gives
+        raise ValueError("Values in `t_eval` are not properly sorted.")
     if ivp.get("t_eval") is not None:
         if isinstance(t_eval, str) and t_eval == "T":
             t_eval = ivp.pop("t_eval")
@@ -235,8 +241,10 @@ def _arguments(sys, T, U, X0, t_eval, ivp):
     if isinstance(t_eval, str) and t_eval == "T":
         t_eval = T
     t_eval = np.atleast_1d(np.asarray(t_eval, dtype=float))
-    if np.any(np.diff(t_eval) <= 0) or t_eval[0] < T[0] or t_eval[-1] > T[-1]:
-        raise ValueError("Values in `t_eval` are not within `t_span` or not increasing")
+    if np.any(np.diff(t_eval) <= 0):
+        raise ValueError("Values in `t_eval` are not properly sorted.")
+    if t_eval[0] < T[0] or t_eval[-1] > T[-1]:
+        raise ValueError("Values in `t_eval` are not within `t_span`.")
     ntimepts = T.size
     if isinstance(U, (tuple, list)) and len(U) != ntimepts:
         elements = []

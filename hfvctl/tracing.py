@@ -59,6 +59,7 @@ Examples
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import linecache
 import math
@@ -66,6 +67,8 @@ import re
 import threading
 import traceback
 import types
+import uuid
+import weakref
 from dataclasses import dataclass, fields, is_dataclass
 from sys import _getframe
 
@@ -1012,6 +1015,7 @@ def _part(sys, leaves: dict, ctx: _Context, problems: list, path=(), prefix=""):
 
 
 _TRACED: dict[str, TracedSystem] = {}
+_BY_OBJECT: dict = {}
 _MAX_STRUCTURE_ROUNDS = 64
 
 
@@ -1050,6 +1054,13 @@ def trace(sys: ct.InputOutputSystem, params: dict | None = None,
     key = _full_key(base, structural, _slot_values(sys, params)) if base is not None else None
     if key is not None and key in _TRACED:
         return _TRACED[key]
+    # contents we cannot inspect (a scipy object in a closure): the same system object, called
+    # with the same parameter names, is the same trace (the engine's checks still run)
+    by_object = (id(sys), tuple(sorted(map(str, params or {}))))
+    if cache and base is None and by_object in _BY_OBJECT:
+        ref, traced = _BY_OBJECT[by_object]
+        if ref() is sys:
+            return traced
     leaves = {path: (values, sources) for _, path, values, sources in _leaf_params(sys, params)}
     for _ in range(_MAX_STRUCTURE_ROUNDS):
         ctx = _Context(sys, params, structural)
@@ -1082,6 +1093,12 @@ def trace(sys: ct.InputOutputSystem, params: dict | None = None,
         if len(_TRACED) > 256:  # systems that differ in structure every call pile up
             _TRACED.clear()
         _TRACED[key] = traced
+    elif cache:
+        if len(_BY_OBJECT) > 64:
+            _BY_OBJECT.clear()
+        # a key of its own, so that its integrators are built once too
+        traced = dataclasses.replace(traced, key=f"object-{uuid.uuid4().hex}")
+        _BY_OBJECT[by_object] = (weakref.ref(sys), traced)
     return traced
 
 
@@ -1104,8 +1121,11 @@ COMPARE_TOL = 1e-7
 
 
 def _difference(a: np.ndarray, b: np.ndarray) -> float:
-    """Relative difference that is infinite where exactly one side is not finite."""
-    a, b = np.asarray(a, dtype=float).ravel(), np.asarray(b, dtype=float).ravel()
+    """Relative difference of the columns of ``a`` from ``b`` (one column a point), infinite
+    where exactly one side is not finite; scale per entry max(|b|, 1e-6·max(‖b‖∞, 1))."""
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    if a.ndim < 2:
+        a, b = a.reshape(-1, 1), b.reshape(-1, 1)
     if a.shape != b.shape:
         return math.inf
     if not a.size:
@@ -1113,12 +1133,24 @@ def _difference(a: np.ndarray, b: np.ndarray) -> float:
     fa, fb = np.isfinite(a), np.isfinite(b)
     if np.any(fa != fb):
         return math.inf
-    both = fa & fb
-    if not np.any(both):
-        return 0.0
-    a, b = a[both], b[both]
-    scale = np.maximum(np.abs(b), 1e-6 * max(float(np.max(np.abs(b))), 1.0))
-    return float(np.max(np.abs(a - b) / scale))
+    with np.errstate(invalid="ignore"):
+        bb = np.where(fb, b, 0.0)
+        col = np.maximum(np.max(np.abs(bb), axis=0), 1.0)
+        scale = np.maximum(np.abs(bb), 1e-6 * col)
+        rel = np.where(fb, np.abs(np.where(fa, a, 0.0) - bb) / scale, 0.0)
+    return float(np.max(rel))
+
+
+_COMPARE_MAPS: dict = {}
+
+
+def _mapped(traced: TracedSystem, n: int):
+    key = (id(traced.function), n)
+    if key not in _COMPARE_MAPS or _COMPARE_MAPS[key][0] is not traced.function:
+        if len(_COMPARE_MAPS) > 64:
+            _COMPARE_MAPS.clear()
+        _COMPARE_MAPS[key] = (traced.function, traced.function.map(n))
+    return _COMPARE_MAPS[key][1]
 
 
 def compare(traced: TracedSystem, sys, points, params: dict | None = None,
@@ -1131,20 +1163,27 @@ def compare(traced: TracedSystem, sys, points, params: dict | None = None,
     """
     sys = _as_system(sys)
     p = traced.parameter_values(sys, params) if p is None else p
-    worst = 0.0
+    points = list(points)
+    if not points:
+        return 0.0
+    refs = []
     for t, x, u in points:
-        x = np.asarray(x, dtype=float)
-        u = np.asarray(u, dtype=float)
         try:
             with np.errstate(all="ignore"):
-                d_ref, y_ref = _own_evaluation(sys, t, x, u, params)
+                refs.append(_own_evaluation(sys, t, np.asarray(x, dtype=float),
+                                            np.asarray(u, dtype=float), params))
         except Exception:  # noqa: BLE001 - the system itself fails on floats there
             return math.inf
-        F = traced.function(t, x, u, p)
-        worst = max(worst, _difference(F[0].full(), d_ref), _difference(F[1].full(), y_ref))
-        if not math.isfinite(worst):
-            return math.inf
-    return worst
+    n = len(points)
+    ts = np.array([float(t) for t, _, _ in points])
+    xs = np.column_stack([np.asarray(x, dtype=float).ravel() for _, x, _ in points]) \
+        if traced.nstates else np.zeros((0, n))
+    us = np.column_stack([np.asarray(u, dtype=float).ravel() for _, _, u in points]) \
+        if len(traced.input_labels) else np.zeros((0, n))
+    D, Y = _mapped(traced, n)(ts.reshape(1, -1), xs, us, np.tile(p.reshape(-1, 1), (1, n)))
+    worst = max(_difference(D.full(), np.column_stack([r[0] for r in refs])),
+                _difference(Y.full(), np.column_stack([r[1] for r in refs])))
+    return worst if math.isfinite(worst) else math.inf
 
 
 def _own_evaluation(sys, t, x, u, params):

@@ -1,0 +1,403 @@
+"""The compiled engine against python-control itself, on systems nobody here wrote.
+
+The reference is ``control.input_output_response`` (LSODA at rtol 1e-10 /
+atol 1e-12) on python-control's own nonlinear examples (``pyctl_corpus``,
+written after them) and on small systems built for one construct each. A
+system either runs compiled and agrees within 1e-6·max(peak, 1) per output
+(both solvers at 1e-10 reach ~1e-8 of each other; 1e-6 leaves room for the
+stiff cruise anti-windup, never for a wrong term, which is O(1)), or runs
+on python-control with one ``UntraceableWarning`` and returns python-control's
+own result exactly.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+
+import control as ct
+import numpy as np
+import pyctl_corpus as corpus
+import pytest
+
+import hfvctl
+from hfvctl.scenarios import Scenario, run
+from hfvctl.tracing import (
+    UntraceableBlock,
+    UntraceableWarning,
+    _difference,
+    check_traceable,
+    compare,
+    lookup_table,
+    nearby_points,
+    select,
+    structure_key,
+    trace,
+)
+
+TIGHT = dict(rtol=1e-10, atol=1e-12)
+
+
+def _reference(sys, T, U=0.0, X0=0.0, params=None, **kw):
+    return ct.input_output_response(sys, T, U, X0, params=params, solve_ivp_method="LSODA",
+                                    solve_ivp_kwargs=dict(TIGHT), **kw)
+
+
+def _ours(sys, T, U=0.0, X0=0.0, params=None, **kw):
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        resp = hfvctl.input_output_response(sys, T, U, X0, params=params, **TIGHT, **kw)
+    msgs = [str(w.message) for w in caught if issubclass(w.category, UntraceableWarning)]
+    return resp, msgs
+
+
+def _assert_agrees(resp, ref, bound=1e-6):
+    y, yr = np.atleast_2d(resp.outputs), np.atleast_2d(ref.outputs)
+    assert y.shape == yr.shape
+    for a, b in zip(y, yr):
+        assert np.max(np.abs(a - b)) <= bound * max(float(np.max(np.abs(b))), 1.0)
+
+
+@pytest.mark.parametrize("make", corpus.CASES, ids=lambda f: f.__name__)
+def test_python_controls_own_examples(make):
+    case = make()
+    resp, msgs = _ours(case.sys, case.timepts, case.inputs, case.initial_state, case.params)
+    if case.expected == "compiled":
+        assert msgs == [] and resp.solver_stats["engine"] == "casadi-cvodes"
+        _assert_agrees(resp, _reference(case.sys, case.timepts, case.inputs,
+                                        case.initial_state, case.params))
+        assert resp.output_labels == list(case.sys.output_labels)
+    else:  # one warning naming the construct, and python-control's own answer, exactly
+        assert len(msgs) == 1 and case.construct in msgs[0], msgs
+        ref = ct.input_output_response(case.sys, case.timepts, case.inputs,
+                                       case.initial_state, params=case.params,
+                                       solve_ivp_kwargs=dict(TIGHT))
+        np.testing.assert_array_equal(resp.outputs, ref.outputs)
+        np.testing.assert_array_equal(resp.states, ref.states)
+        assert resp.solver_stats["engine"] == "python-control"
+
+
+def test_every_untraceable_block_is_named_in_one_message():
+    # cruise control: the vehicle's gear lookup and a controller with math.copysign
+    exc = check_traceable(corpus.cruise_case().sys)
+    assert exc is not None and "vehicle" in str(exc) and "alpha[int(gear) - 1]" in str(exc)
+    bad_ctrl = ct.nlsys(None, lambda t, x, u, p: [math.copysign(1.0, u[0])], inputs=["v"],
+                        outputs=["u"], name="sign")
+    worse = ct.nlsys(None, lambda t, x, u, p: [u[0] if u[0] > 0 else 0.0], inputs=["u"],
+                     outputs=["y"], name="clip")
+    both = ct.interconnect([bad_ctrl, worse], inplist=["sign.v"], outlist=["clip.y"],
+                           connections=[["clip.u", "sign.u"]], inputs=["v"], outputs=["y"])
+    exc = check_traceable(both)
+    assert [p.block.rsplit(".", 1)[-1] for p in exc.problems] == ["sign", "clip"]
+    assert "math.copysign" in str(exc) and "np.copysign" in str(exc)
+    assert "select" in str(exc)
+
+
+# --------------------------------------------------------------------------- parameters
+
+
+def _gain_block(name="lag", **params):
+    return ct.nlsys(lambda t, x, u, p: -p["gam"] * x + u, None, states=1, inputs="u",
+                    outputs="y", name=name, params=params)
+
+
+def test_an_outer_interconnections_params_override_the_inner_ones():
+    """python-control: call over outer over inner over the block (_update_params)."""
+    inner = ct.interconnect([_gain_block(gam=1.0)], inplist="lag.u", outlist="lag.y",
+                            inputs="u", outputs="y", name="inner", params={"gam": 2.0})
+    outer = ct.interconnect([inner], inplist="inner.u", outlist="inner.y", inputs="u",
+                            outputs="y", name="outer", params={"gam": 0.2})
+    T = np.linspace(0, 5, 51)
+    for params in (None, {"gam": 7.0}, {"gam": 0.5}):   # changed between calls too
+        resp, msgs = _ours(outer, T, 1.0, 0.0, params)
+        assert msgs == []
+        _assert_agrees(resp, _reference(outer, T, 1.0, 0.0, params))
+    # the answer python-control gives is the outer value's: 1 - exp(-0.2 t) at t = 5
+    resp, _ = _ours(outer, T, 1.0, 0.0)
+    assert float(resp.outputs[-1]) == pytest.approx((1 - math.exp(-1.0)) / 0.2, rel=1e-8)
+
+
+def test_sibling_params_merge_as_interconnect_merges_them():
+    # two blocks declare 'gam': interconnect's own params hold the second; both see it
+    a, b = _gain_block("a", gam=1.0), _gain_block("b", gam=3.0)
+    sys = ct.interconnect([a, b], inplist=["a.u", "b.u"], outlist=["a.y", "b.y"])
+    T = np.linspace(0, 2, 21)
+    resp, msgs = _ours(sys, T, [1.0, 1.0])
+    assert msgs == []
+    _assert_agrees(resp, _reference(sys, T, [1.0, 1.0]))
+    assert resp.outputs[0, -1] == pytest.approx(resp.outputs[1, -1], rel=1e-12)
+
+
+def test_undeclared_params_reach_the_block():
+    blk = ct.nlsys(lambda t, x, u, p: -p.get("kaw", 1.0) * x + u, None, states=1, inputs=1,
+                   outputs=1, name="aw")
+    T = np.linspace(0, 3, 31)
+    for params in (None, {"kaw": 13.0}, {"kaw": 0}):
+        resp, msgs = _ours(blk, T, 1.0, 0.0, params)
+        assert msgs == []
+        _assert_agrees(resp, _reference(blk, T, 1.0, 0.0, params))
+
+
+def test_arithmetic_parameters_never_retrace_a_condition_makes_its_parameter_structure():
+    sys = corpus.cruise_contract_case().sys
+    # kp only multiplies: another value is the same compiled function
+    assert trace(sys, {"kp": 0.7}) is trace(sys, {"kp": 0.9})
+    # ki is read by `if ki != 0`: it alone is structure, its value part of the key
+    a, b = trace(sys, {"ki": 0.1}), trace(sys, {"ki": 0.2})
+    assert a is not b and structure_key(sys, {"ki": 0.1}) != structure_key(sys, {"ki": 0.2})
+    assert {k for (_, k), _ in a.structural} == {"ki"}
+    assert "kp" in {k for (_, k), _ in a.layout}
+    # and each is right: the anti-windup branch off (ki = 0) and on
+    case = corpus.cruise_antiwindup_contract_case()
+    for params in ({"kaw": 2.0, "ki": 0.0}, {"kaw": 2.0, "ki": 0.2}, {"kaw": 2.0, "kp": 0.8}):
+        resp, msgs = _ours(case.sys, case.timepts, case.inputs, case.initial_state, params)
+        assert msgs == []
+        _assert_agrees(resp, _reference(case.sys, case.timepts, case.inputs,
+                                        case.initial_state, params))
+
+
+def test_an_integer_used_as_a_size_is_structure_an_integer_in_arithmetic_is_a_parameter():
+    def upd(t, x, u, p):
+        return np.array([-p["k"] * sum(x[i] for i in range(p["n"])) + u[0], -x[1]])
+
+    sys = ct.nlsys(upd, None, states=2, inputs=1, outputs=2, name="n", params={"n": 2, "k": 1})
+    traced = trace(sys)
+    assert {k for (_, k), _ in traced.structural} == {"n"}
+    assert trace(sys, {"k": 3}) is trace(sys, {"k": 5})
+    T = np.linspace(0, 1, 11)
+    resp, msgs = _ours(sys, T, 1.0, [1.0, 1.0], {"k": 3})
+    assert msgs == []
+    _assert_agrees(resp, _reference(sys, T, 1.0, [1.0, 1.0], {"k": 3}))
+
+
+def test_a_complex_parameter_is_hashed_not_a_reason_to_trace_every_time():
+    poles = {"p": complex(-1.0, 2.0)}
+
+    def upd(t, x, u, p):
+        return np.array([-2 * p["p"].real * x[0] - abs(p["p"]) ** 2 * x[1] + u[0], x[0]])
+
+    a = ct.nlsys(upd, None, states=2, inputs=1, outputs=2, name="pair", params=poles)
+    b = ct.nlsys(upd, None, states=2, inputs=1, outputs=2, name="pair",
+                 params={"p": complex(-1.0, 3.0)})
+    assert structure_key(a) is not None and structure_key(a) != structure_key(b)
+    assert trace(a) is trace(ct.nlsys(upd, None, states=2, inputs=1, outputs=2, name="pair",
+                                      params=dict(poles)))
+
+
+# --------------------------------------------------------------------------- no silent wrong answer
+
+
+@pytest.mark.parametrize("body, construct", [
+    (lambda t, x, u, p: [-math.tanh(x[0]) + u[0]], "math.tanh"),
+    (lambda t, x, u, p: [-float(x[0]) + u[0]], "float()"),
+    (lambda t, x, u, p: [-x[0] if x[0] > 0 else x[0]], "Python `if`"),
+    (lambda t, x, u, p: [[1.0, 2.0][int(u[0])] * x[0]], "int()"),
+])
+def test_a_symbol_asked_for_a_number_is_refused_naming_the_construct(body, construct):
+    sys = ct.nlsys(body, None, states=1, inputs=1, outputs=1, name="bad")
+    exc = check_traceable(sys)
+    assert isinstance(exc, UntraceableBlock) and exc.block == "bad"
+    assert construct in str(exc) and "test_engine.py" in exc.line
+
+
+def test_a_nan_or_infinite_constant_in_the_graph_is_refused():
+    for c in (np.nan, np.inf):
+        sys = ct.nlsys(lambda t, x, u, p, c=c: [-x[0] + 0.0 * c * u[0]], None, states=1,
+                       inputs=1, outputs=1, name="nan")
+        assert "NaN or infinite constant" in str(check_traceable(sys))
+
+
+def test_the_comparison_cannot_pass_on_nan():
+    assert _difference(np.array([np.nan]), np.array([1.0])) == math.inf
+    assert _difference(np.array([1.0]), np.array([np.nan])) == math.inf
+    assert max(0.0, math.nan) == 0.0            # why a plain max would have passed it
+    sys = ct.nlsys(lambda t, x, u, p: [-x[0]], None, states=1, inputs=1, outputs=1, name="ok")
+    traced = trace(sys)
+    liar = ct.nlsys(lambda t, x, u, p: [math.nan], None, states=1, inputs=1, outputs=1,
+                    name="ok")
+    assert compare(traced, liar, nearby_points(0.0, [1.0], [0.0])) == math.inf
+
+
+def _type_branch(threshold):
+    """A block that computes another function on symbols than on floats, beyond threshold."""
+    def upd(t, x, u, p):
+        extra = max(x[0] - threshold, 0.0) if isinstance(x[0], float) else 0.0
+        return np.array([-x[0] + u[0] - extra])
+
+    return ct.nlsys(upd, None, states=1, inputs=1, outputs=1, name="typed")
+
+
+@pytest.mark.parametrize("threshold, where", [(-1.0, "initial state"), (0.5, "along the run")])
+def test_a_branch_on_a_type_is_caught_before_or_after_the_run(threshold, where):
+    # at x0 = 0 the extra term is active (threshold -1): check (b); it switches on only as
+    # x passes 0.5 on the way to 1: check (c), at the run's samples
+    sys = _type_branch(threshold)
+    assert check_traceable(sys) is None           # it traces ...
+    T = np.linspace(0, 5, 51)
+    resp, msgs = _ours(sys, T, 1.0, 0.0)
+    assert len(msgs) == 1 and where in msgs[0] and "'typed'" in msgs[0]   # ... but is caught
+    ref = ct.input_output_response(sys, T, 1.0, 0.0, solve_ivp_kwargs=dict(TIGHT))
+    np.testing.assert_array_equal(resp.outputs, ref.outputs)
+
+
+def test_a_nested_blocks_defect_is_named():
+    inner = ct.interconnect([_type_branch(-1.0)], inplist="typed.u[0]",
+                            outlist="typed.y[0]", name="inner")
+    outer = ct.interconnect([inner], inplist="inner.u[0]", outlist="inner.y[0]", name="outer")
+    _, msgs = _ours(outer, np.linspace(0, 1, 11), 1.0, 0.0)
+    assert len(msgs) == 1 and "inner.typed" in msgs[0]
+
+
+def test_np_vectorize_traces_to_the_same_function():
+    square = np.vectorize(lambda v: v * v)
+    sys = ct.nlsys(lambda t, x, u, p: -square(x) + u[0], None, states=2, inputs=1, outputs=2,
+                   name="vec")
+    T = np.linspace(0, 2, 21)
+    resp, msgs = _ours(sys, T, 1.0, [0.5, 1.5])
+    assert msgs == []
+    _assert_agrees(resp, _reference(sys, T, 1.0, [0.5, 1.5]))
+
+
+def test_a_store_into_a_float_array_is_refused_with_the_fix():
+    def upd(t, x, u, p):
+        d = np.zeros(1)
+        d[0] = -x[0]
+        return d
+
+    exc = check_traceable(ct.nlsys(upd, None, states=1, inputs=1, outputs=1, name="store"))
+    assert "float array" in str(exc) and "dtype=object" in str(exc)
+
+
+def test_a_math_block_of_your_own_runs_on_python_control_not_as_a_divergence():
+    def tanh_controller(design_params, trim):
+        u0 = np.array(trim.inputs, dtype=float)
+
+        def out(t, x, u, p):
+            return np.array([u0[0] - 1e-3 * math.tanh(u[0] - u[1]), u0[1]])
+
+        return ct.nlsys(None, out, inputs=["V", "V_ref"], outputs=["Phi_cmd", "delta_e_cmd"],
+                        name="tanh_law")
+
+    sc = Scenario(case="ideal", controller=tanh_controller, t_final=1.0)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        r = run(sc)
+    msgs = [str(w.message) for w in caught if issubclass(w.category, UntraceableWarning)]
+    assert len(msgs) == 1 and "math.tanh" in msgs[0] and "np.tanh" in msgs[0]
+    assert r.ok and r.backend == "interconnect"
+
+
+# --------------------------------------------------------------------------- what traces
+
+
+def test_a_bare_transfer_function_and_state_space_trace():
+    tf = ct.tf([1.0, 2.0], [1.0, 3.0, 2.0])
+    ss = ct.ss(tf)
+    traced = trace(tf)
+    x, u = np.array([0.3, -0.2]), np.array([1.5])
+    np.testing.assert_allclose(traced.dynamics(0.0, x, u, []), ss.dynamics(0.0, x, u),
+                               rtol=1e-14)
+    T = np.linspace(0, 4, 41)
+    resp, msgs = _ours(ss, T, 1.0)
+    assert msgs == []
+    _assert_agrees(resp, _reference(ss, T, 1.0))
+
+
+@pytest.mark.parametrize("method", ["linear", "bspline"])
+def test_a_lookup_table_gives_the_same_numbers_traced_and_on_floats(method):
+    table = lookup_table([0.0, 1.0, 2.0, 4.0], [1.0, 3.0, 2.0, 5.0], method=method)
+    sys = ct.nlsys(lambda t, x, u, p: [-table(x[0]) * x[0] + u[0]], None, states=1, inputs=1,
+                   outputs=1, name="sched")
+    traced = trace(sys)
+    for xv in (-1.0, 0.0, 0.3, 1.0, 2.5, 4.0, 6.0):
+        assert float(traced.dynamics(0.0, [xv], [0.0], [])[0]) == pytest.approx(
+            float(sys.dynamics(0.0, [xv], [0.0])[0]), rel=1e-15, abs=1e-15)
+    if method == "linear":  # linear between points, linear extrapolation beyond them
+        assert table(3.0) == 3.5 and table(5.0) == 6.5 and table(-1.0) == -1.0
+        assert table(np.array([0.5, 3.0])).tolist() == [2.0, 3.5]
+    else:  # the cubic holds its end values outside the grid
+        assert table(-3.0) == table(0.0) and table(9.0) == table(4.0)
+    with pytest.raises(ValueError, match="increasing"):
+        lookup_table([0.0, 0.0, 1.0], [1.0, 2.0, 3.0])
+
+
+def test_select_is_a_branch_on_floats_and_on_symbols():
+    assert select(1.0 > 0.0, "a", "b") == "a"
+    sys = ct.nlsys(lambda t, x, u, p: [select(x[0] > 0.5, -2.0 * x[0], -x[0]) + u[0]], None,
+                   states=1, inputs=1, outputs=1, name="sel")
+    T = np.linspace(0, 3, 31)
+    resp, msgs = _ours(sys, T, 1.0, 0.0)
+    assert msgs == []
+    _assert_agrees(resp, _reference(sys, T, 1.0, 0.0))
+
+
+# --------------------------------------------------------------------------- the drop-in
+
+
+def _mimo():
+    return ct.nlsys(lambda t, x, u, p: np.array([-x[0] + u[0], -2 * x[1] + u[1] * x[0]]),
+                    lambda t, x, u, p: np.array([x[0] + x[1], x[1]]), states=["a", "b"],
+                    inputs=["u1", "u2"], outputs=["y1", "y2"], name="mimo")
+
+
+def test_python_controls_arguments_aliases_and_shapes():
+    sys = _mimo()
+    T = np.linspace(0, 2, 21)
+    U = [1.0, np.sin(T)]          # a list of a scalar and an array: broadcast
+    ref = _reference(sys, T, U, [0.5])                 # a short X0 is padded with zeros
+    resp, msgs = _ours(sys, T, U, [0.5])
+    assert msgs == []
+    _assert_agrees(resp, ref)
+    assert resp.output_labels == ref.output_labels == ["y1", "y2"]
+    assert resp.state_labels == ref.state_labels and resp.input_labels == ref.input_labels
+    np.testing.assert_array_equal(resp.inputs, ref.inputs)
+    assert resp.title == ref.title and resp.sysname == ref.sysname
+    legacy = hfvctl.input_output_response(sys, T=T, U=U, X0=[0.5, 0.0], return_x=True,
+                                          **TIGHT)
+    t, y, x = legacy
+    np.testing.assert_array_equal(y, resp.outputs)
+    assert x.shape == (2, T.size)
+    tt, yt = hfvctl.input_output_response(sys, T, U, [0.5], transpose=True, **TIGHT)
+    assert yt.shape == (T.size, 2)
+    at = hfvctl.input_output_response(sys, T, U, [0.5], evaluation_times=T[5:], **TIGHT)
+    assert at.time[0] == T[5]
+    np.testing.assert_allclose(at.outputs, resp.outputs[:, 5:], rtol=1e-8, atol=1e-10)
+
+
+def test_bad_arguments_give_python_controls_errors():
+    sys = _mimo()
+    T = np.linspace(0, 1, 5)
+    for args in ((T, np.zeros((3, 5))), (np.array([0.0, 1.0, 0.5, 2.0, 3.0]), 0.0)):
+        with pytest.raises(ValueError) as theirs:
+            ct.input_output_response(sys, *args)
+        with pytest.raises(ValueError) as ours:
+            hfvctl.input_output_response(sys, *args)
+        assert str(ours.value) == str(theirs.value)
+    with pytest.raises(TypeError, match="unrecognized keyword"):
+        hfvctl.input_output_response(sys, T, 0.0, bogus=1)
+
+
+def test_a_discrete_time_system_runs_on_python_control_unchanged():
+    sys = ct.nlsys(lambda t, x, u, p: 0.5 * x + u, None, states=1, inputs=1, outputs=1,
+                   dt=1.0, name="dt")
+    T = np.arange(0, 10.0)
+    resp, msgs = _ours(sys, T, 1.0, 0.0)
+    ref = ct.input_output_response(sys, T, 1.0, 0.0, solve_ivp_kwargs=dict(TIGHT))
+    assert len(msgs) == 1 and "discrete-time" in msgs[0]
+    np.testing.assert_array_equal(resp.outputs, ref.outputs)
+
+
+def test_time_varying_inputs_share_one_integrator_across_runs():
+    from hfvctl import integrate as ig
+
+    sys = _mimo()
+    T = np.linspace(0, 30, 3001)     # several chunks
+    before = None
+    for k in range(3):
+        U = [np.cos((k + 1) * T), np.sin(T)]
+        resp, _ = _ours(sys, T, U, [0.5])
+        _assert_agrees(resp, _reference(sys, T, U, [0.5]))
+        assert resp.solver_stats["chunks"] >= 3
+        if before is None:
+            before = len(ig._INTEGRATORS)
+    assert len(ig._INTEGRATORS) == before   # new input values: no new integrator
