@@ -39,6 +39,7 @@ Examples
 
 from __future__ import annotations
 
+import hashlib
 import math
 import time
 import warnings
@@ -475,6 +476,8 @@ class CompiledProblem:
 
     def use_jit(self) -> bool:
         """Whether this run compiles its graph to machine code (see :attr:`jit`)."""
+        if not self.constant_inputs:  # the inputs are in the graph: gcc for every input set
+            return False
         return _JIT_PREFERRED[0] if self.jit is None else bool(self.jit)
 
     def inputs_at(self, t: float) -> np.ndarray:
@@ -570,30 +573,37 @@ def _grid_key(tau: np.ndarray) -> bytes:
 def _build_integrator(problem: CompiledProblem, tau: np.ndarray, settings: SolverSettings,
                       method: str, scale: np.ndarray, abstol: float, constant: bool,
                       jit: bool = False):
-    """CVODES over the relative grid ``tau`` (first point 0).
+    """CVODES over the relative grid ``tau`` (first point 0): ``F(x0=z0, p=[params, u, t0])``
+    for constant inputs, else ``F(x0=z0, p=[params, t0])``.
 
-    ``F(x0=z0, p=[params, u, t0])`` for constant inputs, else
-    ``F(x0=z0, p=[params, T, U, t0])``: the input grid and its values are parameters of a
-    linear interpolant in the graph (extrapolating as python-control does), so one
-    integrator serves every run and chunk whose grid has as many points.
+    Time-varying inputs are a linear interpolant over the whole grid with its values in the
+    graph (extrapolating as python-control does), in absolute time: every chunk of a run
+    shares the integrator, and so does every run with the same inputs. (Grid and values as
+    parameters of the interpolant would need no build per input set, but each right-hand
+    side then copies them: 32 µs against 1.3 µs per evaluation on the 1000-point
+    model-reference example, 3.5x slower runs; a build costs ≈ 5 ms.)
     """
     from hfvctl.tracing import casadi_module
 
     ca = casadi_module()
     tr = problem.traced
     n, nu, npar = tr.nstates, problem.U.shape[0], tr.nparams
-    nT = problem.T.size
     tau_s = ca.SX.sym("tau")
     z = ca.SX.sym("z", n)
-    P = ca.SX.sym("P", npar + (nu if constant else nT * (nu + 1)) + 1)
+    P = ca.SX.sym("P", npar + (nu if constant else 0) + 1)
     t = P[-1] + tau_s
     S = ca.DM(scale)
     x = S * z
     if constant:
         u = P[npar:npar + nu]
     else:
-        interp = ca.interpolant("inputs", "linear", [nT], nu)
-        u = interp(t, P[npar:npar + nT], P[npar + nT:npar + nT * (nu + 1)])
+        T = problem.T
+        step = np.diff(T)
+        # a uniform grid finds its interval by division, any other by binary search
+        mode = "exact" if np.allclose(step, step[0], rtol=1e-12, atol=0) else "binary"
+        interp = ca.interpolant("inputs", "linear", [T], problem.U.T.ravel(),
+                                {"lookup_mode": [mode]})
+        u = interp(t)
     dx, _ = tr.function(t, x, u, P[:npar])
     ode = dx / S
     if problem.envelope_indices is not None:
@@ -645,17 +655,22 @@ def _jit_build(make, opts: dict):
         os.chdir(cwd)
 
 
+_BAKED: dict = {}  # integrators holding one run's inputs: a few, most recent kept
+
+
 def _integrator(problem, tau, settings, method, scale, abstol, jit, constant):
+    inputs = problem.U.shape[0] if constant else hashlib.sha256(
+        problem.T.tobytes() + problem.U.tobytes()).hexdigest()
     key = (problem.traced.key, _grid_key(tau), settings, method, scale.tobytes(), abstol,
-           problem.envelope_indices, problem.envelope_bounds, problem.U.shape[0],
-           constant or problem.T.size, jit)
-    if problem.traced.key is not None and key in _INTEGRATORS:
-        return _INTEGRATORS[key]
+           problem.envelope_indices, problem.envelope_bounds, inputs, jit)
+    cache = _INTEGRATORS if constant else _BAKED
+    if problem.traced.key is not None and key in cache:
+        return cache[key]
     F = _build_integrator(problem, tau, settings, method, scale, abstol, constant, jit)
     if problem.traced.key is not None:
-        if len(_INTEGRATORS) > 256:
-            _INTEGRATORS.clear()
-        _INTEGRATORS[key] = F
+        if len(cache) > (256 if constant else 8):
+            cache.pop(next(iter(cache)))
+        cache[key] = F
     return F
 
 
@@ -699,8 +714,7 @@ def _integrate_cvodes(problem: CompiledProblem, x0, t_eval, settings, method, at
     stats = {"rhs_calls": 0, "jacobians": 0, "steps": 0, "root_calls": 0, "chunks": 0,
              "fallback_samples": 0, "engine": "casadi-cvodes", "cvodes_s": 0.0}
     status, message, event, k_done = "ok", "reached t_final", None, 0
-    inputs = problem.U[:, 0] if constant else np.concatenate([problem.T, problem.U.T.ravel()])
-    P = np.concatenate([problem.params, inputs, [0.0]])
+    P = np.concatenate([problem.params, problem.U[:, 0] if constant else [], [0.0]])
     chunks = _chunks(t_eval)
     full = chunks[0][1] - chunks[0][0]
     jit = problem.use_jit()

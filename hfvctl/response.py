@@ -19,7 +19,7 @@ Examples
 >>> lag = ct.nlsys(lambda t, x, u, p: -p["a"] * x + u, None, states=1, inputs=1,
 ...                outputs=1, params={"a": 2.0})
 >>> resp = hfvctl.input_output_response(lag, np.linspace(0, 1, 11), 1.0, params={"a": 1.0})
->>> round(float(resp.outputs[-1]), 6) == round(1 - np.exp(-1.0), 6)
+>>> bool(abs(resp.outputs[-1] - (1 - np.exp(-1.0))) < 1e-6)
 True
 """
 

@@ -387,17 +387,17 @@ def test_a_discrete_time_system_runs_on_python_control_unchanged():
     np.testing.assert_array_equal(resp.outputs, ref.outputs)
 
 
-def test_time_varying_inputs_share_one_integrator_across_runs():
+def test_time_varying_inputs_build_one_integrator_per_input_set_not_per_chunk():
     from hfvctl import integrate as ig
 
     sys = _mimo()
     T = np.linspace(0, 30, 3001)     # several chunks
-    before = None
-    for k in range(3):
+    ig._BAKED.clear()
+    for k in range(2):
         U = [np.cos((k + 1) * T), np.sin(T)]
-        resp, _ = _ours(sys, T, U, [0.5])
-        _assert_agrees(resp, _reference(sys, T, U, [0.5]))
-        assert resp.solver_stats["chunks"] >= 3
-        if before is None:
-            before = len(ig._INTEGRATORS)
-    assert len(ig._INTEGRATORS) == before   # new input values: no new integrator
+        builds = len(ig._BAKED)
+        for _ in range(2):           # the same inputs again: nothing new is built
+            resp, _ = _ours(sys, T, U, [0.5])
+            _assert_agrees(resp, _reference(sys, T, U, [0.5]))
+            assert resp.solver_stats["chunks"] >= 3
+        assert len(ig._BAKED) == builds + 1
