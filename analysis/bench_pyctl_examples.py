@@ -94,13 +94,17 @@ def _hfv_profile(repeats: int) -> dict:
 
     sc = Scenario(case="hysteresis", t_final=200.0)
     run(sc)
-    totals, shares = [], []
+    totals, shares, checks, outputs, rest = [], [], [], [], []
     for _ in range(repeats):
         t = time.perf_counter()
         r = run(sc)
         total = time.perf_counter() - t
+        st = r.solver_stats
         totals.append(total)
-        shares.append(1.0 - r.solver_stats["cvodes_s"] / total)
+        shares.append(1.0 - st["cvodes_s"] / total)
+        checks.append(st["check_s"] / total)
+        outputs.append(st["outputs_s"] / total)
+        rest.append(1.0 - (st["cvodes_s"] + st["check_s"] + st["outputs_s"]) / total)
     prof = cProfile.Profile()
     prof.enable()
     run(sc)
@@ -108,6 +112,9 @@ def _hfv_profile(repeats: int) -> dict:
     top = sorted(pstats.Stats(prof).stats.items(), key=lambda kv: -kv[1][3])[:25]
     return {"warm_run_s": statistics.median(totals),
             "outside_cvodes_share": statistics.median(shares),
+            "trace_check_share": statistics.median(checks),
+            "outputs_share": statistics.median(outputs),
+            "python_rest_share": statistics.median(rest),
             "profile_cumulative_s": [(f"{k[0].rsplit('/', 1)[-1]}:{k[1]}({k[2]})", v[3])
                                      for k, v in top]}
 

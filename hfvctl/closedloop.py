@@ -361,6 +361,11 @@ class ClosedLoopSpec:
 
         ``perturb_commands``: two more inputs first, ``w_Phi`` and ``w_delta_e``, added to
         the commands before the actuators (where a loop is broken for its margins)."""
+        blocks, wiring = self.blocks(perturb_commands)
+        return ct.interconnect(blocks, name=name, **wiring)
+
+    def blocks(self, perturb_commands: bool = False) -> tuple[list, dict]:
+        """The blocks :meth:`build` joins, and its keyword arguments to ``interconnect``."""
         actuators = [self.actuator_systems[s] for s in _SIGNALS]
         inputs = list(EXTERNAL_INPUTS)
         if perturb_commands:
@@ -381,10 +386,8 @@ class ClosedLoopSpec:
             blocks.insert(3, tracking_errors())
         outputs = list(self.output_labels)
         # a block of your own need not read every signal the loop offers
-        return ct.interconnect(blocks, inplist=inputs, inputs=inputs, outlist=outputs,
-                               outputs=outputs,
-                               check_unused=not is_custom_controller(self.controller),
-                               name=name)
+        return blocks, dict(inplist=inputs, inputs=inputs, outlist=outputs, outputs=outputs,
+                            check_unused=not is_custom_controller(self.controller))
 
     def initial_commands(self, commands: tuple[float, float] | None = None
                          ) -> tuple[float, float]:

@@ -19,6 +19,7 @@ Its clients: :func:`hfvctl.response.input_output_response` (the drop-in for
 from __future__ import annotations
 
 import math
+import time
 import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -198,8 +199,10 @@ def compiled_run(sys: ct.InputOutputSystem, T: np.ndarray, U: np.ndarray, x0: np
     except UntraceableBlock as exc:
         _fallback(sys, str(exc), stacklevel + 1)
         return None
+    started = time.perf_counter()
     first = nearby_points(float(t_eval[0]), x0, _inputs_at(T, U, float(t_eval[0])))
     err = compare(traced, sys, first, params, p)
+    check_s = time.perf_counter() - started
     if not err <= COMPARE_TOL:
         _fallback(sys, _mismatch(sys, params, first[0], err, "at the initial state"),
                   stacklevel + 1)
@@ -207,7 +210,10 @@ def compiled_run(sys: ct.InputOutputSystem, T: np.ndarray, U: np.ndarray, x0: np
     indices, bounds = envelope if envelope is not None else (None, None)
     problem = CompiledProblem(traced, p, np.asarray(T, dtype=float), U, indices, bounds, jit)
     integ = integrate(problem, x0, t_eval, settings, atol=atol, progress=progress)
+    started = time.perf_counter()
     y = traced_outputs(problem, integ.t, integ.x)
+    outputs_s = time.perf_counter() - started
+    started = time.perf_counter()
     samples = _check_samples(integ.t.size) if integ.t.size else np.zeros(0, int)
     points = [(float(integ.t[k]), integ.x[:, k], _inputs_at(T, U, float(integ.t[k])))
               for k in samples if np.all(np.isfinite(integ.x[:, k]))]
@@ -217,7 +223,9 @@ def compiled_run(sys: ct.InputOutputSystem, T: np.ndarray, U: np.ndarray, x0: np
         _fallback(sys, _mismatch(sys, params, worst, err_run, "along the run"),
                   stacklevel + 1)
         return None
-    stats = {**integ.stats, "trace_check": max(err, err_run), "checked_samples": len(points)}
+    check_s += time.perf_counter() - started
+    stats = {**integ.stats, "trace_check": max(err, err_run), "checked_samples": len(points),
+             "check_s": check_s, "outputs_s": outputs_s}
     return EngineRun(integ, y, traced, stats)
 
 

@@ -413,11 +413,11 @@ def run(scenario: Scenario, backend: str = "compiled",
     if backend == "compiled":
         from hfvctl.engine import compiled_run
 
-        sys = spec.build()
+        sys, params = _loop(spec)
         labels = tuple(sys.state_labels)
         x0 = spec.initial_state(sys, commands=commands)
         env = scenario.envelope
-        done = compiled_run(sys, T_in, U, x0, scenario.output_grid(), s,
+        done = compiled_run(sys, T_in, U, x0, scenario.output_grid(), s, params=params,
                             atol=s.atol_for(labels), envelope=(env.indices(labels), env.bounds()),
                             progress=progress, stacklevel=2)
         if done is not None:
@@ -432,6 +432,35 @@ def run(scenario: Scenario, backend: str = "compiled",
                       progress=progress)
     return _package(scenario, backend, integ, outputs, out_labels, labels,
                     {**integ.stats, **extra}, start)
+
+
+_LOOPS: dict = {}
+
+
+def _loop(spec: ClosedLoopSpec) -> tuple[ct.InterconnectedSystem, dict | None]:
+    """The loop of ``spec`` as python-control means it: a system and call-time params.
+
+    ``interconnect`` costs ≈ 10 ms a run. Blocks of the same structure as an earlier run's
+    (:func:`hfvctl.tracing.structure_key`: the same code, constants and names; other
+    parameter values only) give the same interconnection, so that one is reused with this
+    run's blocks' params as the call's params: python-control gives every block each key of
+    the call, so every block sees this run's values (``_update_params``).
+    """
+    from hfvctl.tracing import structure_key
+
+    blocks, wiring = spec.blocks()
+    keys = tuple(structure_key(b) for b in blocks)
+    if None in keys:
+        return ct.interconnect(blocks, name="closed_loop", **wiring), None
+    key = (keys, repr(sorted(wiring.items())))
+    if key not in _LOOPS:
+        if len(_LOOPS) > 32:
+            _LOOPS.pop(next(iter(_LOOPS)))
+        _LOOPS[key] = ct.interconnect(blocks, name="closed_loop", **wiring)
+    params: dict = {}
+    for b in blocks:  # interconnect's own merge
+        params = params | b.params
+    return _LOOPS[key], params
 
 
 def _no_trim(scenario: Scenario, backend: str, reason: str, start: float) -> SimulationResult:
