@@ -90,9 +90,10 @@ def input_output_response(sys, timepts=None, inputs=0., initial_state=0., params
         Tolerances (default :data:`DEFAULT_RTOL`, :data:`DEFAULT_ATOL`); ``atol`` may be
         one per state. They take precedence over ``solve_ivp_kwargs``.
     jit : bool, optional
-        Compile the graph to machine code with gcc (once per structure and process:
-        ≈ 0.5-2 s, then ≈ 3x faster per call); default: if the process asked for it
-        (:func:`hfvctl.integrate.prefer_jit`).
+        Compile the graph to machine code with gcc, once per structure and process
+        (≈ 0.5-3 s, then faster per call), for constant inputs only: time-varying
+        inputs are values in the graph, and gcc for every input set does not pay.
+        Default: if the process asked for it (:func:`hfvctl.integrate.prefer_jit`).
 
     Returns
     -------
