@@ -22,7 +22,7 @@ import time
 from pathlib import Path
 
 from hfvctl._io import atomic_write_text
-from hfvctl.campaign import CampaignSpec, read_rows, run_campaign
+from hfvctl.studies.campaign import CampaignSpec, read_rows, run_campaign
 
 
 def main(argv=None) -> int:

@@ -36,7 +36,7 @@
 
 ``finish``
     what a campaign does after its last run (``runs.csv``, ``runs.parquet``,
-    ``summary.json`` from the store: :func:`hfvctl.campaign.finish`), on the
+    ``summary.json`` from the store: :func:`hfvctl.studies.campaign.finish`), on the
     store a ``scale`` run left and on a copy cut to a tenth of its rows, each
     in a fresh process: the RSS before and the peak after, so the rise at the
     end of a ``scale`` run can be told from growth with n.
@@ -110,7 +110,7 @@ def first_line(args) -> dict:
 
 
 def scale(args) -> dict:
-    from hfvctl.campaign import CampaignSpec, CampaignStore, auto_batch
+    from hfvctl.studies.campaign import CampaignSpec, CampaignStore, auto_batch
 
     out = Path(args.out or tempfile.mkdtemp(prefix="hfvctl-scale-"))
     argv = CLI + ["campaign", "--n", str(args.n), "--controllers", "aatc", "--t-final",
@@ -186,9 +186,9 @@ def scale(args) -> dict:
 
 _CHILD = r"""
 import json, resource, sys, time
-from hfvctl.campaign import CampaignSpec, CampaignStore, finish, summarize_store, _write_csv, \
-    _write_parquet, STUDY
-import hfvctl.campaign as c
+from hfvctl.studies.campaign import CampaignSpec, CampaignStore, finish, summarize_store, \
+    _write_csv, _write_parquet, STUDY
+import hfvctl.studies.campaign as c
 spec = CampaignSpec(n=int(sys.argv[2]), controllers=("aatc", "catc"), t_final=0.5)
 out = {}
 t = time.perf_counter()
@@ -211,7 +211,7 @@ print(json.dumps(out))
 
 _FINISH_CHILD = r"""
 import json, resource, sys, time
-from hfvctl.campaign import CampaignSpec, CampaignStore, finish
+from hfvctl.studies.campaign import CampaignSpec, CampaignStore, finish
 store = CampaignStore(sys.argv[1])
 store.open(CampaignSpec(n=int(sys.argv[2]), controllers=("aatc",), t_final=float(sys.argv[3])))
 before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
@@ -247,7 +247,7 @@ def finish_bench(args) -> dict:
 def store_bench(args) -> dict:
     import numpy as np
 
-    from hfvctl.campaign import CampaignSpec, CampaignStore
+    from hfvctl.studies.campaign import CampaignSpec, CampaignStore
 
     n = args.rows // 2
     spec = CampaignSpec(n=n, controllers=("aatc", "catc"), t_final=0.5)
@@ -310,7 +310,7 @@ def _fake_record(spec, task):
 def overhead(args) -> dict:
     """Tasks per second the client + scheduler sustain with tasks that do no work (a
     LocalCluster of 2 workers on this machine): the ceiling of a campaign's run rate."""
-    from hfvctl.campaign import execute
+    from hfvctl.studies.campaign import execute
 
     report = {}
     for batch in (1, 10):
@@ -336,8 +336,8 @@ def overhead(args) -> dict:
 
 _MEMORY_CHILD = r"""
 import json, sys, threading, time
-import hfvctl.campaign as C
-import hfvctl.store as S
+import hfvctl.studies.campaign as C
+import hfvctl.studies.store as S
 
 variant, n, out = sys.argv[1], int(sys.argv[2]), sys.argv[3]
 spec = C.CampaignSpec(n=n, seed=0, controllers=("aatc",), t_final=0.5)
@@ -423,8 +423,8 @@ def _cache_rates(rows: int = 40000, repeats: int = 3) -> dict:
     1 MB or 8 MB, alternating (medians)."""
     import statistics
 
-    from hfvctl.campaign import COMMIT_EVERY, CampaignSpec
-    from hfvctl.store import Store
+    from hfvctl.studies.campaign import COMMIT_EVERY, CampaignSpec
+    from hfvctl.studies.store import Store
 
     spec = CampaignSpec(n=rows, controllers=("aatc",), t_final=0.5)
     cols = spec.columns()

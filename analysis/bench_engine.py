@@ -2,14 +2,14 @@
 
 Two checkouts on one machine in one sitting: the new one (``--main``, CasADi
 trace of the python-control loop + CasADi CVODES; ``compiled`` with and
-without :func:`hfvctl.integrate.prefer_jit`, and ``interconnect``) and the
+without :func:`hfvctl.sim.integrate.prefer_jit`, and ``interconnect``) and the
 old one (``--base``, ``fast`` = numba fused RHS + scikit-sundae CVODE-Adams,
 and ``interconnect``). Every measurement runs in a child process of this
 script with ``PYTHONPATH`` set to its checkout (``python -P``, working
 directory a temporary folder, so neither the script's folder nor the working
 directory can shadow it; each child checks ``hfvctl.__file__``). A child
 does one warm-up run per scenario, then N timed runs of
-:func:`hfvctl.scenarios.run` (``time.perf_counter`` around the whole call)
+:func:`hfvctl.sim.scenarios.run` (``time.perf_counter`` around the whole call)
 and prints JSON. Children are repeated in rounds, old and new interleaved
 (A B A B ...), and the medians are over all timed runs of all rounds.
 
@@ -26,7 +26,7 @@ Rows (all 200 s, preset ``tuned``):
 5. whole processes: ``python -m hfvctl.cli simulate --case hysteresis
    --t-final 200 --no-figures`` cold (old: empty ``NUMBA_CACHE_DIR``) and
    warm for both checkouts, interpreter / ``import control`` /
-   ``import hfvctl.scenarios`` times, and the phases of a warm new process.
+   ``import hfvctl.sim.scenarios`` times, and the phases of a warm new process.
 
 Interconnect children warm up on a 10 s horizon (nothing is compiled on
 that path) and time one 200 s run. Agreement: relative differences of
@@ -92,7 +92,7 @@ def pi_backstepping(design_params, trim, k_V=1.0, k_iV=0.05, k_h=0.2, k_ih=0.01,
     import control as ct
     import numpy as np
 
-    from hfvctl.controllers import gain_signs
+    from hfvctl.blocks.controllers import gain_signs
 
     signs = gain_signs(trim)                 # n_V = +1, n_gamma = +1, n_Q = -1 here
     Phi_ff, de_ff, alpha_ff = trim.inputs[0], trim.inputs[1], trim.alpha
@@ -152,7 +152,7 @@ def _notebook_block(main: Path) -> dict:
 
             mine = inspect.getsource(pi_backstepping)
             strip = ("import control as ct", "import numpy as np",
-                     "from hfvctl.controllers import gain_signs")
+                     "from hfvctl.blocks.controllers import gain_signs")
             norm = [ln.strip() for ln in mine.splitlines()
                     if ln.strip() and ln.strip() not in strip]
             theirs = [ln.strip() for ln in now.replace("max(V, 1.0)", "np.maximum(V, 1.0)")
@@ -236,14 +236,14 @@ def _child_run(a) -> None:
 
     t0 = time.perf_counter()
     load0 = os.getloadavg()
-    from hfvctl.scenarios import Scenario, run
+    from hfvctl.sim.scenarios import Scenario, run
     import_s = time.perf_counter() - t0
     out: dict = {"mode": a.tag, "hfvctl": _check_root(a.expect_root), "import_s": import_s,
                  "hfvctl_sha256": _tree_hash(Path(a.expect_root)),
                  "backend_requested": a.backend, "jit": a.jit, "warmup": {}, "runs": {},
                  "solver_stats": {}, "warnings": [], "structure_key_is_none": {}}
     if a.jit:
-        from hfvctl.integrate import prefer_jit
+        from hfvctl.sim.integrate import prefer_jit
 
         prefer_jit(True)
     scen = {}
@@ -272,7 +272,7 @@ def _child_run(a) -> None:
         out["warmup"][label] = {**fig, "t_final": wsc.t_final}
         out["runs"][label] = []
         if a.backend == "compiled":
-            from hfvctl.tracing import structure_key
+            from hfvctl.sim.tracing import structure_key
 
             out["structure_key_is_none"][label] = structure_key(sc.closed_loop().build()) is None
     for _ in range(a.runs):
@@ -300,21 +300,21 @@ def _child_phases(a) -> None:
     """A warm new process doing what ``hfvctl simulate`` does, its phases timed."""
     t0 = time.perf_counter()
     imports = {}
-    for mod in ("control", "hfvctl.scenarios", "casadi", "hfvctl.cli"):
+    for mod in ("control", "hfvctl.sim.scenarios", "casadi", "hfvctl.cli.main"):
         t = time.perf_counter()
         __import__(mod)
         imports[mod] = time.perf_counter() - t
     root = _check_root(a.expect_root)
-    import hfvctl.cli as cli
-    import hfvctl.closedloop as cl
-    import hfvctl.integrate as ig
-    import hfvctl.scenario_file as sf
-    import hfvctl.scenarios as sm
-    import hfvctl.tracing as tr
-    import hfvctl.trim as trim_mod
+    import hfvctl.cli.main as cli
+    import hfvctl.loop.closedloop as cl
+    import hfvctl.model.trim as trim_mod
+    import hfvctl.sim.integrate as ig
+    import hfvctl.sim.scenario_file as sf
+    import hfvctl.sim.scenarios as sm
+    import hfvctl.sim.tracing as tr
 
     try:  # the engine entry; a checkout from before it ran these steps in scenarios
-        import hfvctl.engine as en
+        import hfvctl.sim.engine as en
         engine = ((en, "trace", "tracing.trace"), (en, "compare", "tracing.verify"),
                   (en, "integrate", "integrate"),
                   (en, "_mapped_outputs", "output_function_build"))
@@ -337,7 +337,7 @@ def _child_phases(a) -> None:
             "--out", a.out]
     t = time.perf_counter()
     rc = cli.main(argv)
-    phases.append({"what": "first run: hfvctl.cli.main(simulate ...)", "rc": rc,
+    phases.append({"what": "first run: hfvctl.cli.main.main(simulate ...)", "rc": rc,
                    "total_s": time.perf_counter() - t, **acc})
     acc.clear()
     t = time.perf_counter()
@@ -517,21 +517,21 @@ class Bench:
             d["warm"]["old"].append(cli(b, f"old_warm{i}"))
         self.save(complete=False)
         imp = d.setdefault("imports", {"python -c pass": [], "python -c 'import control'": [],
-                                       "new: import hfvctl.scenarios": [],
-                                       "old: import hfvctl.scenarios": []})
+                                       "new: import hfvctl.sim.scenarios": [],
+                                       "old: import hfvctl.sim.scenarios": []})
         for _ in range(3):
             imp["python -c pass"].append(self.proc([sys.executable, "-P", "-c", "pass"],
                                                    None)["wall_s"])
             imp["python -c 'import control'"].append(
                 self.proc([sys.executable, "-P", "-c", "import control"], None)["wall_s"])
             for tag, root in (("new", m), ("old", b)):
-                code = ("import hfvctl.scenarios, hfvctl, sys; "
+                code = ("import hfvctl.sim.scenarios, hfvctl, sys; "
                         f"sys.exit(0 if hfvctl.__file__.startswith({str(root)!r}) else 3)")
                 r = self.proc([sys.executable, "-P", "-c", code], root)
                 if r["rc"] != 0:
                     self.failures.append({"child": f"import/{tag}", "rc": r["rc"],
                                           "stderr_tail": r["stderr"][-2000:]})
-                imp[f"{tag}: import hfvctl.scenarios"].append(r["wall_s"])
+                imp[f"{tag}: import hfvctl.sim.scenarios"].append(r["wall_s"])
         d["phases_new"] = []
         for i in range(2):
             cmd = [sys.executable, "-P", self.script, "--child", "phases", "--expect-root",
@@ -588,7 +588,7 @@ class Bench:
             "command": "cd /work/main && nice -n 5 python analysis/bench_engine.py "
                        + " ".join(sys.argv[1:]),
             "method": "each child: warm-up run per scenario, then N timed runs of "
-                      "hfvctl.scenarios.run (perf_counter around the call); medians over all "
+                      "hfvctl.sim.scenarios.run (perf_counter around the call); medians over all "
                       "timed runs of all rounds; interconnect children warm up on a "
                       f"{IC_WARMUP_T:g} s horizon and time 1 run",
         }

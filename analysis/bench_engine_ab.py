@@ -3,7 +3,7 @@
 Each measurement is a child process with ``PYTHONPATH`` set to one checkout
 (``python -P`` in a temporary working directory, so nothing else shadows it;
 the child prints ``hfvctl.__file__``). A child warms each scenario up once,
-then times ``--runs`` calls of :func:`hfvctl.scenarios.run`. Children
+then times ``--runs`` calls of :func:`hfvctl.sim.scenarios.run`. Children
 alternate A B A B for ``--rounds`` rounds (the machine is shared); the
 table gives medians over all timed runs, and the ratio B / A.
 
@@ -38,8 +38,8 @@ MARK = "@@AB_JSON@@"
 CHILD = r"""
 import json, sys, time
 import hfvctl
-from hfvctl.scenarios import Scenario, run
-from hfvctl.disturbances import load_disturbances
+from hfvctl.sim.scenarios import Scenario, run
+from hfvctl.sim.disturbances import load_disturbances
 d9 = load_disturbances(sys.argv[1])
 cases = {"hysteresis AATC tuned": Scenario(case="hysteresis", t_final=200.0),
          "hysteresis CATC tuned": Scenario(case="hysteresis", controller="catc",

@@ -90,7 +90,7 @@ def _case_row(make, repeats: int) -> dict | None:
 def _hfv_profile(repeats: int) -> dict:
     """A warm 200 s hysteresis run: its wall time, CVODES' share (timed around each CasADi
     call, ``solver_stats['cvodes_s']``) and the profile's largest entries outside it."""
-    from hfvctl.scenarios import Scenario, run
+    from hfvctl.sim.scenarios import Scenario, run
 
     sc = Scenario(case="hysteresis", t_final=200.0)
     run(sc)

@@ -26,8 +26,8 @@ from pathlib import Path
 import numpy as np
 
 from hfvctl._io import atomic_write_text
-from hfvctl.campaign import Executor
-from hfvctl.tune import TuneSpec, parse_tunables, tune
+from hfvctl.studies.campaign import Executor
+from hfvctl.studies.tune import TuneSpec, parse_tunables, tune
 
 HERE = Path(__file__).parent
 FACTORY = "userblocks.blocks:aatc_gains"

@@ -31,8 +31,8 @@ ROOT = HERE.parent
 
 
 def _six_figures(solver, preset):
-    from hfvctl.metrics import max_abs_after
-    from hfvctl.study import comparison_scenarios, run_many
+    from hfvctl.sim.metrics import max_abs_after
+    from hfvctl.studies.comparison import comparison_scenarios, run_many
 
     out = {}
     for s, r in zip(comparison_scenarios(solver=solver, preset=preset),
@@ -44,7 +44,7 @@ def _six_figures(solver, preset):
 
 
 def six_runs() -> dict:
-    from hfvctl.scenarios import SolverSettings
+    from hfvctl.sim.scenarios import SolverSettings
 
     report = {}
     for preset in ("tuned", "robust"):

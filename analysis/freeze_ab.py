@@ -16,9 +16,9 @@ from pathlib import Path
 
 import casadi
 
-import hfvctl.integrate as integ
-from hfvctl.uncertainty import spec_at_level
-from hfvctl.worstcase import SearchSpec, evaluate
+import hfvctl.sim.integrate as integ
+from hfvctl.studies.dispersions import spec_at_level
+from hfvctl.studies.worstcase import SearchSpec, evaluate
 
 RESULTS = Path(__file__).parent / "results"
 

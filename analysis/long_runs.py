@@ -11,8 +11,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from hfvctl.metrics import chattering
-from hfvctl.scenarios import Scenario, run
+from hfvctl.sim.metrics import chattering
+from hfvctl.sim.scenarios import Scenario, run
 
 
 def main() -> None:

@@ -30,10 +30,10 @@ VOLATILE = ("wall_time_s",)
 
 def specs() -> dict:
     """The three studies: small, but each exercises its own proposer."""
-    from hfvctl.campaign import CampaignSpec
-    from hfvctl.disturbances import load_disturbances
-    from hfvctl.tune import TuneSpec, parse_tunables
-    from hfvctl.worstcase import SearchSpec
+    from hfvctl.sim.disturbances import load_disturbances
+    from hfvctl.studies.campaign import CampaignSpec
+    from hfvctl.studies.tune import TuneSpec, parse_tunables
+    from hfvctl.studies.worstcase import SearchSpec
 
     d9 = load_disturbances(ROOT / "analysis" / "disturbances_spec9.toml")
     return {
@@ -60,10 +60,10 @@ def _plain(v):
 
 def study_rows(kind: str, spec, out: Path) -> list[dict]:
     """Run one study into ``out`` and return its rows, volatile columns dropped."""
-    from hfvctl.campaign import run_campaign
-    from hfvctl.store import Store
-    from hfvctl.tune import tune
-    from hfvctl.worstcase import search
+    from hfvctl.studies.campaign import run_campaign
+    from hfvctl.studies.store import Store
+    from hfvctl.studies.tune import tune
+    from hfvctl.studies.worstcase import search
 
     run = {"campaign": run_campaign, "worstcase": search, "tune": tune}[kind]
     run(spec, out)

@@ -6,7 +6,7 @@ small transients, burst-free under model uncertainty") sets these targets:
 * nominal (design model = truth), each actuator case, 200 s climb:
   |e_V(200)| ≤ 1e-5 ft/s, |e_h(200)| ≤ 1e-4 ft, max |e_h| after 20 s ≤ 0.5 ft,
   max |e_V| after 20 s ≤ 0.02 ft/s, no chattering or bursts after 20 s
-  (SPEC 10 verdict of :func:`hfvctl.metrics.compute_metrics`);
+  (SPEC 10 verdict of :func:`hfvctl.sim.metrics.compute_metrics`);
 * a 1000 s run (commands stepped at t = 0, i.e. climb then hold) stays
   burst-free, |e_V| and |e_h| do not grow over the last 400 s, and the
   solver does not crawl;
@@ -50,10 +50,10 @@ from pathlib import Path
 
 import numpy as np
 
-from hfvctl.controllers import PRESETS, ControllerParams, catc
-from hfvctl.integrate import SolverSettings
-from hfvctl.metrics import compute_metrics
-from hfvctl.scenarios import Scenario, run
+from hfvctl.blocks.controllers import PRESETS, ControllerParams, catc
+from hfvctl.sim.integrate import SolverSettings
+from hfvctl.sim.metrics import compute_metrics
+from hfvctl.sim.scenarios import Scenario, run
 
 RESULTS = Path(__file__).resolve().parent / "results"
 CASES = ("ideal", "deadzone", "hysteresis")
@@ -95,7 +95,7 @@ def _write(name: str, data: dict) -> Path:
 
 def linear_summary(design: ControllerParams) -> dict:
     """Poles of the linear part (servo 0.03 s) and disk margins at δe, Φ and ḣ_cmd."""
-    from hfvctl.stability import integral_stability, local_stability, loop_margins
+    from hfvctl.loop.stability import integral_stability, local_stability, loop_margins
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # scipy's badly-conditioned-coefficients notice
@@ -291,7 +291,7 @@ def _campaign_stats(rows: list[dict], level: float, n: int) -> dict:
 
 
 def cmd_campaign(args) -> int:
-    from hfvctl.campaign import CampaignSpec, read_rows, run_campaign
+    from hfvctl.studies.campaign import CampaignSpec, read_rows, run_campaign
 
     store_root = Path(args.store or Path(tempfile.gettempdir()) / "hfvctl_robust_campaigns")
     tag = f"L{round(args.level * 100):d}"
@@ -331,7 +331,7 @@ def spec9_disturbances():
     """SPEC 9's representative bounded disturbances: a 0.5 ft/s² sinusoid on d_V
     (0.05 Hz), band-limited noise of RMS 1e-4 rad/s on d_γ and 1e-3 rad/s² on d_Q
     (0.5 Hz cut-off; seeded per run)."""
-    from hfvctl.disturbances import BandLimitedNoise, Disturbances, Sinusoid
+    from hfvctl.sim.disturbances import BandLimitedNoise, Disturbances, Sinusoid
 
     return Disturbances(d_V=Sinusoid(0.5, 0.05), d_gamma=BandLimitedNoise(1e-4, 0.5),
                         d_Q=BandLimitedNoise(1e-3, 0.5))
@@ -367,7 +367,7 @@ def cmd_disturbed(args) -> int:
                       row.get("chattering"), flush=True)
             out["nominal"][f"{preset}/{ctrl}"] = rows
     if args.n > 0:
-        from hfvctl.campaign import CampaignSpec, read_rows, run_campaign
+        from hfvctl.studies.campaign import CampaignSpec, read_rows, run_campaign
 
         store_root = Path(args.store or Path(tempfile.gettempdir()) / "hfvctl_robust_campaigns")
         for preset in ("robust", "tuned_floor"):

@@ -19,8 +19,8 @@ import json
 import statistics
 from pathlib import Path
 
-from hfvctl.metrics import max_abs_after
-from hfvctl.scenarios import Scenario, SolverSettings, run
+from hfvctl.sim.metrics import max_abs_after
+from hfvctl.sim.scenarios import Scenario, SolverSettings, run
 
 METHODS = ("LSODA", "CVODE-Adams", "CVODE-BDF")
 

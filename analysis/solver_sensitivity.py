@@ -16,9 +16,9 @@ import sys
 from pathlib import Path
 
 from hfvctl._io import atomic_write_text
-from hfvctl.metrics import compute_metrics
-from hfvctl.scenarios import SolverSettings
-from hfvctl.study import comparison_scenarios, run_many
+from hfvctl.sim.metrics import compute_metrics
+from hfvctl.sim.scenarios import SolverSettings
+from hfvctl.studies.comparison import comparison_scenarios, run_many
 
 
 def _finals(results):

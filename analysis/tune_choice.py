@@ -19,8 +19,8 @@ from pathlib import Path
 import numpy as np
 
 from hfvctl._io import atomic_write_text
-from hfvctl.campaign import Executor
-from hfvctl.tune import TuneSpec, parse_tunables, tune
+from hfvctl.studies.campaign import Executor
+from hfvctl.studies.tune import TuneSpec, parse_tunables, tune
 
 HERE = Path(__file__).parent
 TUNABLES = {"V": {"k": [0.3, 5.0, "log"]}, "h": {"k": [0.05, 2.0, "log"], "ki": [0.0, 1.0]},

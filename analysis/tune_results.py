@@ -1,4 +1,4 @@
-"""Issue 17's tuning results (a), (b), (c), each a `hfvctl.tune` run with its validation.
+"""Issue 17's tuning results (a), (b), (c), each a `hfvctl.studies.tune` run with its validation.
 
     python analysis/tune_results.py --part a --workers 2
     python analysis/tune_results.py --part a_margin --models 32 --budget 100 --workers 2
@@ -32,12 +32,19 @@ import time
 from pathlib import Path
 
 from hfvctl._io import atomic_write_text
-from hfvctl.campaign import Executor
-from hfvctl.controllers import get_preset, load_preset, preset_to_toml
-from hfvctl.disturbances import load_disturbances
-from hfvctl.store import Store
-from hfvctl.tune import TuneSpec, before_after_table, parse_tunables, summary, tune, validate
-from hfvctl.uncertainty import spec_at_level
+from hfvctl.blocks.controllers import get_preset, load_preset, preset_to_toml
+from hfvctl.sim.disturbances import load_disturbances
+from hfvctl.studies.campaign import Executor
+from hfvctl.studies.dispersions import spec_at_level
+from hfvctl.studies.store import Store
+from hfvctl.studies.tune import (
+    TuneSpec,
+    before_after_table,
+    parse_tunables,
+    summary,
+    tune,
+    validate,
+)
 
 HERE = Path(__file__).parent
 TARGETS = ("envelope", "no chattering", "abs(e_V_final) <= 1e-4", "abs(e_h_final) <= 1e-3")

@@ -52,8 +52,8 @@ SEEDS = (0, 1, 2, 3, 4)
 
 
 def main(argv=None) -> int:
-    from hfvctl.campaign import Executor
-    from hfvctl.worstcase import SearchSpec, search
+    from hfvctl.studies.campaign import Executor
+    from hfvctl.studies.worstcase import SearchSpec, search
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--workers", type=int, default=2)

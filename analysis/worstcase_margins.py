@@ -28,7 +28,7 @@ CONTROLLERS = (("tuned", "aatc"), ("tuned", "catc"), ("tuned_floor", "aatc"),
 
 
 def main(argv=None) -> int:
-    from hfvctl.worstcase import SearchSpec, margin
+    from hfvctl.studies.worstcase import SearchSpec, margin
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--budget", type=int, default=40)

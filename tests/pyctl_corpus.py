@@ -25,7 +25,7 @@ tracing engine should do with the plain system ("compiled", or "fallback" to
 python-control's own ``dynamics``, with ``construct`` a lowercase substring the
 refusal names). For every "fallback" example ``NAME_contract_case()`` is the
 same system rewritten to the tracing contract (numpy functions,
-``hfvctl.tracing.select``, ``hfvctl.tracing.lookup_table``); it must compile and
+``hfvctl.sim.tracing.select``, ``hfvctl.sim.tracing.lookup_table``); it must compile and
 give the same response. This module is not collected by pytest (no ``test_``
 prefix); test files import it.
 """
@@ -67,7 +67,7 @@ _PREDPREY_SRC = "doc/iosys.rst"
 
 def _predprey_closed(contract: bool):
     if contract:
-        from hfvctl.tracing import select
+        from hfvctl.sim.tracing import select
 
     def rhs(t, x, u, params):
         a = params.get('a', 3.2)
@@ -136,9 +136,9 @@ _ALPHA = [40, 25, 16, 12, 10]       # gear ratio / wheel radius, gears 1..5
 def _cruise_vehicle(contract: str | None):
     """contract None: as the example; "select": select chain on gear; "table": lookup_table."""
     if contract:
-        from hfvctl.tracing import select
+        from hfvctl.sim.tracing import select
     if contract == "table":
-        from hfvctl.tracing import lookup_table
+        from hfvctl.sim.tracing import lookup_table
         ratio_of = lookup_table(np.arange(1.0, 6.0), np.array(_ALPHA, dtype=float),
                                 method="linear")
 
@@ -335,7 +335,7 @@ _STEER_CTRL_PARAMS = {'longpole': -2, 'latpole1': -1 / 2 + csqrt(-7) / 2,
 
 def _steer_controller(contract: bool):
     if contract:
-        from hfvctl.tracing import select
+        from hfvctl.sim.tracing import select
 
     def out(t, x, u, params):
         longpole = params.get('longpole', -2.)
@@ -415,7 +415,7 @@ def _piecewise_linear_feedback(points, gains):
     each triangle) with NearestNDInterpolator outside the hull, in select() chains."""
     from scipy.spatial import Delaunay
 
-    from hfvctl.tracing import select
+    from hfvctl.sim.tracing import select
 
     P, G = np.asarray(points, float), np.stack(gains)
     tri = Delaunay(P)                       # the triangulation LinearNDInterpolator uses
@@ -654,5 +654,5 @@ CONTRACT_OF: dict[Callable[[], Case], Callable[[], Case]] = {
     pvtol_lqr_contract_case: pvtol_lqr_case,
 }
 
-#: contract cases that need hfvctl.tracing.lookup_table
+#: contract cases that need hfvctl.sim.tracing.lookup_table
 NEEDS_LOOKUP_TABLE = frozenset({"cruise_table_contract"})

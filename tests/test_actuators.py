@@ -1,4 +1,4 @@
-"""Tests of hfvctl.actuators: dead-zone (Eq. 3), Bouc-Wen hysteresis with
+"""Tests of hfvctl.blocks.actuators: dead-zone (Eq. 3), Bouc-Wen hysteresis with
 servo (Eq. 4, SPEC 3), case settings, limits and validation."""
 
 import math
@@ -9,7 +9,7 @@ import oracle
 import pytest
 from scipy.integrate import solve_ivp
 
-from hfvctl.actuators import (
+from hfvctl.blocks.actuators import (
     CASE1_DEADZONE,
     CASE2_HYSTERESIS,
     FIG1_BOUC_WEN,

@@ -1,4 +1,4 @@
-"""SPEC 10 bursts and chattering (hfvctl.metrics), on signals whose figures are known.
+"""SPEC 10 bursts and chattering (hfvctl.sim.metrics), on signals whose figures are known.
 
 Expected values are derived by hand: the total variation of a sine over whole
 periods sampled at its extrema is 4A per period, its largest sample-to-sample
@@ -13,7 +13,7 @@ import math
 import numpy as np
 import pytest
 
-from hfvctl.metrics import (
+from hfvctl.sim.metrics import (
     CHATTER_THRESHOLDS,
     burst_metrics,
     burst_windows,
@@ -259,7 +259,7 @@ def test_compute_metrics_reports_bursts_and_keeps_old_keys():
 @pytest.mark.parametrize("controller", ["aatc", "catc"])
 def test_nominal_tuned_runs_do_not_chatter(case, controller):
     # SPEC 10: the nominal tuned runs have zero jumps (and are not flagged)
-    from hfvctl.scenarios import Scenario, run
+    from hfvctl.sim.scenarios import Scenario, run
 
     r = run(Scenario(case=case, controller=controller, preset="tuned", t_final=200.0),
             backend="fast")

@@ -17,15 +17,15 @@ import time
 
 import pytest
 
-from hfvctl.campaign import (
+from hfvctl.model.params import save_params
+from hfvctl.studies.campaign import (
     CampaignSpec,
     CampaignStore,
     read_rows,
     run_campaign,
     summarize,
 )
-from hfvctl.params import save_params
-from hfvctl.uncertainty import sample_from_columns
+from hfvctl.studies.dispersions import sample_from_columns
 
 SPEC = dict(n=2, seed=11, cases=("hysteresis",), controllers=("aatc", "catc"),
             dispersion="10%", t_final=25.0)
@@ -244,8 +244,8 @@ def test_a_directory_of_another_campaign_is_refused(tmp_path):
 
 
 def test_campaign_toml_round_trips():
-    from hfvctl.disturbances import Disturbances, Sinusoid
-    from hfvctl.scenarios import SolverSettings
+    from hfvctl.sim.disturbances import Disturbances, Sinusoid
+    from hfvctl.sim.scenarios import SolverSettings
 
     spec = CampaignSpec(n=3, seed=4, cases=("ideal", "deadzone"), controllers=("catc",),
                         dispersion="20%", t_final=50.0, solver=SolverSettings("LSODA", 1e-9),

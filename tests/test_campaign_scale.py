@@ -19,7 +19,8 @@ import time
 import numpy as np
 import pytest
 
-from hfvctl.campaign import (
+from hfvctl.model.params import HFVParams
+from hfvctl.studies.campaign import (
     HISTORY_RUNS,
     CampaignSpec,
     CampaignStore,
@@ -30,8 +31,7 @@ from hfvctl.campaign import (
     summarize,
     summarize_store,
 )
-from hfvctl.params import HFVParams
-from hfvctl.store import Store
+from hfvctl.studies.store import Store
 
 _CLI = [sys.executable, "-m", "hfvctl.cli"]
 
@@ -99,8 +99,8 @@ def test_a_key_is_stored_once_and_a_failed_batch_leaves_nothing(tmp_path):
 
 _WRITER = """
 import sys
-from hfvctl.params import HFVParams
-from hfvctl.store import Store
+from hfvctl.model.params import HFVParams
+from hfvctl.studies.store import Store
 s = Store(sys.argv[1])
 cols = {f"c{i}": "REAL" for i in range(40)}
 s.open_study("x", "test", "spec", cols)
@@ -228,7 +228,7 @@ def _counting(n, seen):
 
 
 def test_the_pool_keeps_a_bounded_number_in_flight():
-    from hfvctl._pool import imap_unordered
+    from hfvctl.studies.executor import imap_unordered
 
     seen, got, gap = [], [], []
     for r in imap_unordered(math.sqrt, _counting(200, seen), 2, in_flight=3):
@@ -254,7 +254,7 @@ def test_a_batch_submits_that_many_tasks_at_a_time():
 
 
 def test_chunks_ramp_up_so_the_first_result_comes_after_one_task():
-    from hfvctl.campaign import _ramped_chunks
+    from hfvctl.studies.campaign import _ramped_chunks
 
     chunks = list(_ramped_chunks(range(20), 8))
     assert [len(c) for c in chunks] == [1, 2, 4, 8, 5]
@@ -273,7 +273,7 @@ def test_chunks_ramp_up_so_the_first_result_comes_after_one_task():
 
 
 def test_automatic_batch_bounds_the_number_of_submissions():
-    from hfvctl.campaign import MAX_SUBMISSIONS, auto_batch
+    from hfvctl.studies.campaign import MAX_SUBMISSIONS, auto_batch
 
     for n in (1, 999, MAX_SUBMISSIONS, MAX_SUBMISSIONS + 1, 123_457, 10**8):
         b = auto_batch(n)
@@ -282,8 +282,8 @@ def test_automatic_batch_bounds_the_number_of_submissions():
 
 
 def test_batch_flag_reaches_the_executor(tmp_path, monkeypatch):
-    import hfvctl.campaign as campaign
-    from hfvctl.cli import main
+    import hfvctl.studies.campaign as campaign
+    from hfvctl.cli.main import main
 
     seen = {}
 
@@ -331,7 +331,7 @@ def test_first_progress_line_at_n_1e8_within_seconds(tmp_path):
 def test_a_terminals_ctrl_c_on_a_local_cluster_stops_everything_at_once_in_one_line(tmp_path):
     import psutil
 
-    from hfvctl.store import Store
+    from hfvctl.studies.store import Store
 
     out = tmp_path / "c"
     argv = _CLI + ["campaign", "--n", "40", "--t-final", "20", "--scheduler", "local",
@@ -390,7 +390,7 @@ def test_horizon_rate_and_meaningless_flags_are_refused_before_anything_runs(
 
 def test_missing_dask_names_the_extra(tmp_path):
     out = tmp_path / "out"
-    code = ("import sys; sys.modules['distributed'] = None; from hfvctl.cli import main; "
+    code = ("import sys; sys.modules['distributed'] = None; from hfvctl.cli.main import main; "
             f"sys.exit(main(['campaign', '--n', '2', '--scheduler', 'tcp://127.0.0.1:1', "
             f"'--out', {str(out)!r}]))")
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
@@ -403,14 +403,14 @@ def test_missing_dask_names_the_extra(tmp_path):
 
 
 def _campaign_args(extra):
-    from hfvctl.cli import _parser
+    from hfvctl.cli.main import _parser
 
     return _parser().parse_args(["campaign", "--n", "2", "--out", "X"] + extra)
 
 
 def _spec(extra):
-    from hfvctl.cli import _campaign_spec
-    from hfvctl.uncertainty import parse_dispersion
+    from hfvctl.cli.main import _campaign_spec
+    from hfvctl.studies.dispersions import parse_dispersion
 
     args = _campaign_args(extra)
     return _campaign_spec(args, parse_dispersion(args.dispersion))
@@ -466,7 +466,7 @@ def test_each_campaign_flag_changes_what_it_says(flag):
 
 
 def test_every_campaign_flag_is_covered():
-    from hfvctl.cli import _parser
+    from hfvctl.cli.main import _parser
 
     sub = next(a for a in _parser()._actions if a.dest == "command").choices["campaign"]
     dests = {a.dest for a in sub._actions if a.dest not in ("help",)}
@@ -474,7 +474,7 @@ def test_every_campaign_flag_is_covered():
 
 
 def test_disturbance_file_reaches_every_run(tmp_path):
-    from hfvctl.disturbances import load_disturbances
+    from hfvctl.sim.disturbances import load_disturbances
 
     path = tmp_path / "d.toml"
     path.write_text('[d_V]\nkind = "constant"\nvalue = 0.25\n')
@@ -601,7 +601,7 @@ def test_the_figure_says_when_it_shows_a_subset(small):
     import matplotlib
 
     matplotlib.use("Agg")
-    from hfvctl.figures import figure_campaign
+    from hfvctl.studies.figures import figure_campaign
 
     out, _, _ = small
     recs = CampaignStore(out).load()

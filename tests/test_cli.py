@@ -1,4 +1,4 @@
-"""The command-line interface, called in-process (hfvctl.cli.main) and once as the
+"""The command-line interface, called in-process (hfvctl.cli.main.main) and once as the
 installed console script. Expected numbers are SPEC's (section 2 trim and modes,
 section 4 filter) or derived here from tests/oracle.py."""
 
@@ -18,7 +18,7 @@ import scipy.linalg
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import oracle  # noqa: E402
 
-from hfvctl.cli import main  # noqa: E402
+from hfvctl.cli.main import main  # noqa: E402
 
 NUM = r"[-+]?\d+(?:\.\d+)?(?:e[-+]?\d+)?"
 
@@ -72,7 +72,7 @@ def test_bad_input_exit_2_one_line(argv, word, capsys):
 
 
 def test_main_returns_status_for_argument_errors(capsys):
-    """hfvctl.cli.main's docstring: "returns the exit status". An argument error
+    """hfvctl.cli.main.main's docstring: "returns the exit status". An argument error
     must come back as the return value 2, like the other bad-input path
     (``trim --V 2000`` returns 2), not as a SystemExit raised out of main()."""
     raised = []
@@ -178,7 +178,7 @@ def test_stability_tuned_stable(capsys):
 
 
 def test_stability_reports_integral_loop_and_margins_of_the_library(capsys):
-    from hfvctl.stability import integral_stability, loop_margins
+    from hfvctl.loop.stability import integral_stability, loop_margins
 
     assert main(["stability", "--preset", "robust", "--json"]) == 0
     d = json.loads(capsys.readouterr().out)
@@ -204,7 +204,7 @@ def warm_engine():
     """Trace the loop in this process first, so the timed CLI runs below do not spend
     their first wall-clock second on it (which makes run() print a progress line; see
     the next-but-one test)."""
-    from hfvctl.scenarios import Scenario, run
+    from hfvctl.sim.scenarios import Scenario, run
 
     run(Scenario(case="ideal", preset="paper", t_final=0.05))
 
@@ -242,8 +242,8 @@ def test_simulate_diverged_stderr_one_line_even_for_slow_runs(tmp_path, capsys, 
     progress printer, which writes to stderr too; a run that takes more than a
     second before it diverges (long horizons, or a cold numba cache: measured
     ~6 s of compilation) then puts extra lines on stderr. Simulated here with a
-    clock that advances 0.75 s per reading, only inside hfvctl.scenarios."""
-    import hfvctl.scenarios as scenarios
+    clock that advances 0.75 s per reading, only inside hfvctl.sim.scenarios."""
+    import hfvctl.sim.scenarios as scenarios
 
     class SlowClock:
         now = 0.0

@@ -16,7 +16,7 @@ import pytest
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import oracle  # noqa: E402
 
-from hfvctl.closedloop import (  # noqa: E402
+from hfvctl.loop.closedloop import (  # noqa: E402
     CLOSED_LOOP_OUTPUTS,
     EXTERNAL_INPUTS,
     OUTPUT_UNITS,

@@ -2,8 +2,8 @@
 
 The reference for the law is tests/oracle.py (written from SPEC only); its
 gain dictionaries are typed here from SPEC's numbers, not read from
-hfvctl.controllers.PRESETS. The feed-forward values come from
-hfvctl.trim.trim_cruise(7700, 85000), as the brief asks.
+hfvctl.blocks.controllers.PRESETS. The feed-forward values come from
+hfvctl.model.trim.trim_cruise(7700, 85000), as the brief asks.
 """
 
 import dataclasses
@@ -18,7 +18,7 @@ import pytest
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import oracle  # noqa: E402
 
-from hfvctl.controllers import (  # noqa: E402
+from hfvctl.blocks.controllers import (  # noqa: E402
     CONTROLLER_INPUTS,
     CONTROLLER_OUTPUTS,
     CONTROLLER_STATES,
@@ -30,9 +30,9 @@ from hfvctl.controllers import (  # noqa: E402
     gain_signs,
     get_preset,
 )
-from hfvctl.params import HFVParams  # noqa: E402
-from hfvctl.stability import local_stability  # noqa: E402
-from hfvctl.trim import trim_cruise  # noqa: E402
+from hfvctl.loop.stability import local_stability  # noqa: E402
+from hfvctl.model.params import HFVParams  # noqa: E402
+from hfvctl.model.trim import trim_cruise  # noqa: E402
 
 STAGES = ("V", "h", "gamma", "theta", "Q")
 PLANT_STATES = ("V", "h", "gamma", "theta", "Q", "eta1", "eta1_dot", "eta2", "eta2_dot")
@@ -513,7 +513,7 @@ def test_robust_block_matches_oracle_with_integral_term(ctrl, trim, monkeypatch)
 
 def test_integral_term_is_linear_in_I_of_its_stage(trim):
     """Φ_cmd moves by exactly −n_V k_i,V ΔI_V when I_V moves (V stage alone)."""
-    from hfvctl.controllers import controller_law, resolve_controller
+    from hfvctl.blocks.controllers import controller_law, resolve_controller
 
     d = PRESETS["robust"].replace(V__c=0.0)
     C = resolve_controller(d, trim=trim)
@@ -530,7 +530,7 @@ def test_integral_term_is_linear_in_I_of_its_stage(trim):
 # ------------------------------------------------ trim feed-forward schedule
 
 def test_trim_schedule_fits_the_trim(trim):
-    from hfvctl.controllers import _scheduled, trim_schedule
+    from hfvctl.blocks.controllers import _scheduled, trim_schedule
 
     V0, h0, cP, cd, ca = trim_schedule(trim)
     assert (V0, h0) == (7700.0, 85000.0)
@@ -544,7 +544,7 @@ def test_trim_schedule_fits_the_trim(trim):
 
 
 def test_scheduled_feedforward_follows_the_reference(trim):
-    from hfvctl.controllers import controller_law, resolve_controller
+    from hfvctl.blocks.controllers import controller_law, resolve_controller
 
     fixed = PRESETS["tuned"]
     sched = fixed.replace(feedforward_schedule="reference")
@@ -567,7 +567,7 @@ def test_scheduled_feedforward_follows_the_reference(trim):
 
 
 def test_schedule_needs_a_schedule(trim):
-    from hfvctl.controllers import controller_constants
+    from hfvctl.blocks.controllers import controller_constants
 
     with pytest.raises(ValueError, match="schedule"):
         controller_constants(PRESETS["tuned"].replace(feedforward_schedule="reference"),
@@ -577,7 +577,7 @@ def test_schedule_needs_a_schedule(trim):
 # --------------------------------------------- linear part with integrators
 
 def test_integral_stability_equals_local_stability_without_ki():
-    from hfvctl.stability import integral_stability
+    from hfvctl.loop.stability import integral_stability
 
     a = np.sort_complex(local_stability("tuned").eigenvalues)
     b = np.sort_complex(integral_stability("tuned").eigenvalues)
@@ -585,7 +585,7 @@ def test_integral_stability_equals_local_stability_without_ki():
 
 
 def test_integral_stability_adds_the_integral_states():
-    from hfvctl.stability import integral_stability
+    from hfvctl.loop.stability import integral_stability
 
     st = integral_stability("robust", servo_tau=0.03)
     assert st.system.state_labels[9:] == ["I_V", "I_h", "I_gamma", "Phi_servo",
@@ -600,7 +600,7 @@ def test_integral_stability_adds_the_integral_states():
 def test_loop_margins():
     import warnings
 
-    from hfvctl.stability import loop_margins
+    from hfvctl.loop.stability import loop_margins
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
@@ -630,8 +630,8 @@ def test_margins_where_the_polynomial_method_warns_match_the_frequency_response(
     off a dense frequency response, and no warning escapes."""
     import warnings
 
-    from hfvctl.controllers import load_preset
-    from hfvctl.stability import SERVO_TAU, loop_margins
+    from hfvctl.blocks.controllers import load_preset
+    from hfvctl.loop.stability import SERVO_TAU, loop_margins
 
     design = load_preset(Path(__file__).parents[1] / "analysis" / "results" / preset_file)
     from scipy.signal import BadCoefficients

@@ -16,9 +16,9 @@ import numpy as np
 import pytest
 from userblocks import ENV
 
-from hfvctl.closedloop import ClosedLoopSpec
-from hfvctl.scenario_file import load_scenario, save_scenario, scenario_from_toml
-from hfvctl.scenarios import Scenario, run
+from hfvctl.loop.closedloop import ClosedLoopSpec
+from hfvctl.sim.scenario_file import load_scenario, save_scenario, scenario_from_toml
+from hfvctl.sim.scenarios import Scenario, run
 
 _CLI = [sys.executable, "-m", "hfvctl.cli"]
 _ENV = ENV  # the CLI subprocesses import userblocks
@@ -145,11 +145,11 @@ def test_scenario_file_reproduces_a_run_bit_for_bit_and_flags_override_it(tmp_pa
 
 
 def test_scenario_round_trip_keeps_every_field(tmp_path):
-    from hfvctl.controllers import PRESETS
-    from hfvctl.disturbances import BandLimitedNoise, Disturbances, Step
-    from hfvctl.envelope import Envelope
-    from hfvctl.params import HFVParams
-    from hfvctl.scenarios import SolverSettings
+    from hfvctl.blocks.controllers import PRESETS
+    from hfvctl.model.envelope import Envelope
+    from hfvctl.model.params import HFVParams
+    from hfvctl.sim.disturbances import BandLimitedNoise, Disturbances, Step
+    from hfvctl.sim.scenarios import SolverSettings
 
     sc = Scenario(case="hysteresis", controller="userblocks.blocks:aatc_again",
                   preset="tuned_floor", t_final=12.5, V_c=7999.9, h_c=85999.1, V0=7701.0,

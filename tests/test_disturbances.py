@@ -1,4 +1,4 @@
-"""hfvctl.disturbances: profiles, input grids and files, against hand-computed values.
+"""hfvctl.sim.disturbances: profiles, input grids and files, against hand-computed values.
 
 The constant grid is compared with the expression the simulators use today
 (SPEC 9 asks that constant inputs do not change a run), the step and the
@@ -14,7 +14,7 @@ import pytest
 from scipy.integrate import quad
 from scipy.signal import welch
 
-from hfvctl.disturbances import (
+from hfvctl.sim.disturbances import (
     DEFAULT_DT,
     BandLimitedNoise,
     Constant,
@@ -36,7 +36,7 @@ from hfvctl.disturbances import (
 def test_constant_grid_is_what_the_simulators_use(d, values):
     assert d.is_constant
     T, U = d.input_grid(200.0, 8000.0, 86000.0)
-    # the expression of hfvctl.scenarios.run for constant inputs
+    # the expression of hfvctl.sim.scenarios.run for constant inputs
     T_ref = np.array([0.0, 200.0])
     U_ref = np.tile(np.array((8000.0, 86000.0, *values), float)[:, None], (1, 2))
     assert np.array_equal(T, T_ref) and np.array_equal(U, U_ref)

@@ -21,8 +21,8 @@ import pyctl_corpus as corpus
 import pytest
 
 import hfvctl
-from hfvctl.scenarios import Scenario, run
-from hfvctl.tracing import (
+from hfvctl.sim.scenarios import Scenario, run
+from hfvctl.sim.tracing import (
     UntraceableBlock,
     UntraceableWarning,
     _difference,
@@ -388,7 +388,7 @@ def test_a_discrete_time_system_runs_on_python_control_unchanged():
 
 
 def test_time_varying_inputs_build_one_integrator_per_input_set_not_per_chunk():
-    from hfvctl import integrate as ig
+    from hfvctl.sim import integrate as ig
 
     sys = _mimo()
     T = np.linspace(0, 30, 3001)     # several chunks

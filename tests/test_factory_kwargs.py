@@ -13,11 +13,11 @@ import numpy as np
 import pytest
 from userblocks import ENV
 
-from hfvctl.campaign import CampaignSpec
-from hfvctl.controllers import PRESETS
-from hfvctl.scenario_file import scenario_from_toml, scenario_to_toml
-from hfvctl.scenarios import Scenario, run
-from hfvctl.tune import (
+from hfvctl.blocks.controllers import PRESETS
+from hfvctl.sim.scenario_file import scenario_from_toml, scenario_to_toml
+from hfvctl.sim.scenarios import Scenario, run
+from hfvctl.studies.campaign import CampaignSpec
+from hfvctl.studies.tune import (
     FactoryDesign,
     TuneSpec,
     nominal_scenario,
@@ -102,7 +102,7 @@ def test_bad_keyword_arguments_are_refused_naming_them(make, words):
 def test_a_system_given_as_an_object_takes_no_keyword_arguments():
     from userblocks.blocks import aatc_again
 
-    from hfvctl.closedloop import ClosedLoopSpec
+    from hfvctl.loop.closedloop import ClosedLoopSpec
 
     system = ClosedLoopSpec(controller=FACTORY).controller_system
     assert ClosedLoopSpec(controller=aatc_again,
@@ -169,7 +169,7 @@ _COMMON = dict(models=2, dispersion="20%", seed=3, t_final=3.0, budget=5, popsiz
 
 
 def _rows(out, study="tune"):
-    from hfvctl.store import Store
+    from hfvctl.studies.store import Store
 
     with Store(out / "store.sqlite") as st:
         return [{k: v for k, v in r.items() if k != "wall_time_s"} for r in st.rows(study)]
@@ -229,8 +229,8 @@ def test_the_tuned_scenario_reruns_through_simulate_to_the_nominal_row(tmp_path)
     assert m["e_h"]["final"] == pytest.approx(nominal["e_h_final"], rel=1e-9)
     assert m["e_V"]["final"] == pytest.approx(nominal["e_V_final"], rel=1e-9)
     # the tuned factory's linear margins, and the command that prints them again
-    from hfvctl.closedloop import ClosedLoopSpec
-    from hfvctl.stability import closed_loop_margins
+    from hfvctl.loop.closedloop import ClosedLoopSpec
+    from hfvctl.loop.stability import closed_loop_margins
 
     want = closed_loop_margins(ClosedLoopSpec(controller=FACTORY,
                                               controller_kwargs=summary["design"]
@@ -250,7 +250,7 @@ def test_the_tuned_scenario_reruns_through_simulate_to_the_nominal_row(tmp_path)
     assert again.returncode == 0, again.stderr
     assert json.loads((out / "tune.json").read_text())["ran_now"] == 0
     # the CLI's 2 workers gave the rows of the same tune run serially
-    from hfvctl.tune import load_tunables
+    from hfvctl.studies.tune import load_tunables
 
     serial = TuneSpec(tunables=load_tunables(tmp_path / "tun.toml"), controller=FACTORY,
                       controller_kwargs={"V_k": 1}, models=1, seed=3, t_final=2.0, budget=4,
@@ -260,8 +260,8 @@ def test_the_tuned_scenario_reruns_through_simulate_to_the_nominal_row(tmp_path)
 
 
 def test_a_factory_tune_s_margin_requirement_reads_its_closed_loop_margins(tmp_path):
-    from hfvctl.closedloop import ClosedLoopSpec
-    from hfvctl.stability import closed_loop_margins
+    from hfvctl.loop.closedloop import ClosedLoopSpec
+    from hfvctl.loop.stability import closed_loop_margins
 
     common = {**_COMMON, "budget": 3, "popsize": 3, "models": 1}
     spec = TuneSpec(tunables=_KW, controller=FACTORY, min_disk_margin=0.9, **common)
@@ -336,7 +336,7 @@ def test_an_int_coordinate_keeps_comparing_neighbours_under_cma():
     in x0: without a floor on its step size CMA-ES shrinks x1's spread to nothing once it
     sits on one step (seeds 1-11: 0.0005-0.007); with the floor (0.2 of an integer step,
     0.05) x1's samples keep that spread (0.050-0.065), so neighbours are still tried."""
-    from hfvctl._cma import ask_tell
+    from hfvctl.studies.optimiser import ask_tell
 
     def spread(minstd):
         pops = []
@@ -397,8 +397,8 @@ def test_bad_keyword_argument_tunes_exit_2_with_one_line(tmp_path, tunables, fla
 
 
 def test_a_factory_that_closes_over_its_arguments_compiles_per_candidate_only_if_it_pays():
-    import hfvctl.integrate as integrate
-    from hfvctl.tune import _model_tasks, evaluate_model
+    import hfvctl.sim.integrate as integrate
+    from hfvctl.studies.tune import _model_tasks, evaluate_model
 
     kwargs = dict(tunables=_KW, controller_kwargs={"h_k": 0.2, "V_k": 1.0},
                   **{**_COMMON, "t_final": 1.0, "budget": 40})       # 40 × 3 runs ≥ 64

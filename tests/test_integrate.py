@@ -11,7 +11,7 @@ import time
 import numpy as np
 import pytest
 
-from hfvctl.integrate import (
+from hfvctl.sim.integrate import (
     METHODS,
     RTOL_RANGE,
     OdeProblem,
@@ -147,7 +147,7 @@ _NO_SUNDAE = textwrap.dedent("""
     sys.modules["sksundae"] = None          # as if scikit-sundae were not installed
     sys.modules["sksundae.cvode"] = None
     import numpy as np
-    from hfvctl.integrate import OdeProblem, SolverSettings, integrate
+    from hfvctl.sim.integrate import OdeProblem, SolverSettings, integrate
     with warnings.catch_warnings(record=True) as w:
         warnings.simplefilter("always")
         out = integrate(OdeProblem(rhs=lambda t, x: -x), np.array([1.0]),
@@ -170,7 +170,7 @@ _CLI_NO_SUNDAE = textwrap.dedent("""
     import sys
     sys.modules["sksundae"] = None
     sys.modules["sksundae.cvode"] = None
-    from hfvctl.cli import main
+    from hfvctl.cli.main import main
     sys.exit(main(sys.argv[1:]))
 """)
 

@@ -1,6 +1,6 @@
-"""Any closed loop linearised at trim (hfvctl.stability.closed_loop_linearisation) and its
+"""Any closed loop linearised at trim (hfvctl.loop.stability.closed_loop_linearisation) and its
 loop margins, against two independent references: the AATC law's linear part linearised
-by hand (:func:`hfvctl.stability.linear_loop`, a second implementation of the law) and
+by hand (:func:`hfvctl.loop.stability.linear_loop`, a second implementation of the law) and
 the LQR design's own margins (its design-model matrices and gain)."""
 
 import json
@@ -9,10 +9,10 @@ import warnings
 import numpy as np
 import pytest
 
-from hfvctl.cli import main
-from hfvctl.closedloop import ClosedLoopSpec, _lqr_design
-from hfvctl.controllers import get_preset
-from hfvctl.stability import (
+from hfvctl.blocks.controllers import get_preset
+from hfvctl.cli.main import main
+from hfvctl.loop.closedloop import ClosedLoopSpec, _lqr_design
+from hfvctl.loop.stability import (
     NotAtRest,
     closed_loop_margins,
     closed_loop_report,
@@ -110,7 +110,7 @@ def test_the_neutral_modes_are_the_controller_states_the_loop_leaves_alone():
     """CATC at trim: each estimate N̂ is driven only at second order (a zero row of A) and
     each integrator feeds nothing back (k_i = 0, c = 0: a zero column), so each is an
     eigenvalue 0; the report's neutral count must be exactly these 10 states."""
-    from hfvctl.stability import closed_loop_linearisation
+    from hfvctl.loop.stability import closed_loop_linearisation
 
     spec = ClosedLoopSpec(controller="catc")
     T = closed_loop_linearisation(spec)

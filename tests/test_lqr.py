@@ -1,4 +1,4 @@
-"""Tests of hfvctl.lqr: the LQR + integral baseline.
+"""Tests of hfvctl.blocks.lqr: the LQR + integral baseline.
 
 References computed independently of the module: the Riccati solution by
 scipy, the design model assembled by hand from the linearisation, loop
@@ -15,8 +15,8 @@ import oracle
 import pytest
 import scipy.linalg
 
-from hfvctl.actuators import ideal_actuator
-from hfvctl.lqr import (
+from hfvctl.blocks.actuators import ideal_actuator
+from hfvctl.blocks.lqr import (
     INTEGRAL_STATES,
     LQR_INPUTS,
     LQR_OUTPUTS,
@@ -25,10 +25,10 @@ from hfvctl.lqr import (
     loop_transfer,
     lqr_controller,
 )
-from hfvctl.params import HFVParams
-from hfvctl.plant import hfv_plant
-from hfvctl.reference import reference_filter
-from hfvctl.trim import linearize_cruise
+from hfvctl.blocks.reference import reference_filter
+from hfvctl.model.params import HFVParams
+from hfvctl.model.plant import hfv_plant
+from hfvctl.model.trim import linearize_cruise
 
 ZETA1, ZETA2, OMEGA1, OMEGA2 = 0.02, 0.02, 21.6, 50.5  # SPEC 2 table
 RIGID = ["V", "h", "gamma", "theta", "Q"]

@@ -1,4 +1,4 @@
-"""hfvctl.metrics on synthetic signals whose answers are known in closed form.
+"""hfvctl.sim.metrics on synthetic signals whose answers are known in closed form.
 
 Every expected value below is derived by hand (linear interpolation, the
 RMS of a sine over whole periods, the Euler-Maclaurin error of the
@@ -10,7 +10,7 @@ import math
 import numpy as np
 import pytest
 
-from hfvctl.metrics import (
+from hfvctl.sim.metrics import (
     SAMPLE_TIMES,
     chattering,
     compute_metrics,

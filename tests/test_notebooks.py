@@ -138,7 +138,7 @@ def test_notebook_runs(path, executed):
 # ----------------------------------------------------------- (c) key numbers = CLI
 
 def _cli_json(capsys, argv):
-    from hfvctl.cli import main
+    from hfvctl.cli.main import main
 
     capsys.readouterr()
     rc = main(argv)
@@ -183,7 +183,7 @@ def test_notebook03_key_numbers_match_cli(executed, capsys, tmp_path):
     key = executed("03_aatc_vs_catc.ipynb")["key_numbers"]
     assert key is not None, "notebook 03 defines no KEY_NUMBERS"
 
-    from hfvctl.cli import main
+    from hfvctl.cli.main import main
 
     out = tmp_path / "compare"
     rc = main(["compare", "--out", str(out), "--no-figures"])
@@ -223,7 +223,7 @@ def test_notebook04_key_numbers_match_cli(executed, tmp_path):
 def test_notebook05_numbers_are_those_of_the_built_in_runs(executed):
     key = executed("05_your_own_controller.ipynb")["key_numbers"]
     assert key is not None, "notebook 05 defines no KEY_NUMBERS"
-    from hfvctl.scenarios import Scenario, run
+    from hfvctl.sim.scenarios import Scenario, run
 
     # the notebook's AATC and LQR rows are the library's runs (same settings, deterministic)
     for case in ("ideal", "hysteresis"):

@@ -1,4 +1,4 @@
-"""Tests of hfvctl.params: defaults vs SPEC section 2, calibration, provenance,
+"""Tests of hfvctl.model.params: defaults vs SPEC section 2, calibration, provenance,
 validation and file round trips."""
 
 import dataclasses
@@ -9,7 +9,7 @@ import re
 import oracle
 import pytest
 
-from hfvctl.params import PROVENANCE, HFVParams, load_params, save_params
+from hfvctl.model.params import PROVENANCE, HFVParams, load_params, save_params
 
 # SPEC section 2 default parameter table, typed from SPEC.md (not from the code).
 SPEC_TABLE = {

@@ -1,4 +1,4 @@
-"""Tests of the plant block hfvctl.plant.hfv_plant against the independent oracle."""
+"""Tests of the plant block hfvctl.model.plant.hfv_plant against the independent oracle."""
 
 import math
 
@@ -7,8 +7,8 @@ import oracle
 import pytest
 from conftest import SPEC_STATES
 
-from hfvctl.params import HFVParams
-from hfvctl.plant import PLANT_OUTPUTS, hfv_plant
+from hfvctl.model.params import HFVParams
+from hfvctl.model.plant import PLANT_OUTPUTS, hfv_plant
 
 COUPLED = oracle.COUPLED
 _oracle_params = oracle.params

@@ -12,9 +12,7 @@ import sys
 
 import pytest
 
-from hfvctl.campaign import CampaignSpec, CampaignStore
-from hfvctl.cli import _parser, main
-from hfvctl.controllers import (
+from hfvctl.blocks.controllers import (
     PRESETS,
     StageGains,
     catc,
@@ -24,9 +22,11 @@ from hfvctl.controllers import (
     preset_from_toml,
     preset_to_toml,
 )
-from hfvctl.scenario_file import load_scenario, save_scenario, scenario_to_toml
-from hfvctl.scenarios import Scenario, run
-from hfvctl.study import comparison_scenarios
+from hfvctl.cli.main import _parser, main
+from hfvctl.sim.scenario_file import load_scenario, save_scenario, scenario_to_toml
+from hfvctl.sim.scenarios import Scenario, run
+from hfvctl.studies.campaign import CampaignSpec, CampaignStore
+from hfvctl.studies.comparison import comparison_scenarios
 
 # a design of our own: robust with two gains moved, so that its numbers differ from robust's
 MINE = PRESETS["robust"].replace(V__k=1.6, h__ki=0.25, name="mine")

@@ -1,4 +1,4 @@
-"""Tests of hfvctl.reference: the second-order reference filters of Eq. (59)-(60)."""
+"""Tests of hfvctl.blocks.reference: the second-order reference filters of Eq. (59)-(60)."""
 
 import math
 
@@ -8,7 +8,7 @@ import oracle
 import pytest
 from scipy.integrate import solve_ivp
 
-from hfvctl.reference import FilterParams, analyze_filter, filter_response, reference_filter
+from hfvctl.blocks.reference import FilterParams, analyze_filter, filter_response, reference_filter
 
 WN, ZETA = 0.03, 0.95  # SPEC 4
 

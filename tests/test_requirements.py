@@ -6,8 +6,8 @@ import math
 import numpy as np
 import pytest
 
-from hfvctl.metrics import CHATTER_THRESHOLDS, chattering_margin, chattering_verdict
-from hfvctl.requirements import parse_requirement, parse_requirements, robustness
+from hfvctl.sim.metrics import CHATTER_THRESHOLDS, chattering_margin, chattering_verdict
+from hfvctl.studies.requirements import parse_requirement, parse_requirements, robustness
 
 
 @pytest.mark.parametrize("text, row, expected", [
@@ -105,8 +105,8 @@ def test_chattering_margin_of_one_step_by_hand():
 # ---------------------------------------------------------------- envelope margin
 
 def test_envelope_margin_against_a_second_computation():
-    from hfvctl.metrics import envelope_margin
-    from hfvctl.scenarios import Scenario, run
+    from hfvctl.sim.metrics import envelope_margin
+    from hfvctl.sim.scenarios import Scenario, run
 
     res = run(Scenario(case="hysteresis", t_final=30.0, preset="robust"))
     env = res.scenario.envelope
@@ -122,8 +122,8 @@ def test_envelope_margin_against_a_second_computation():
 
 
 def test_envelope_margin_of_a_diverged_run_counts_the_time_left():
-    from hfvctl.metrics import envelope_margin
-    from hfvctl.scenarios import Scenario, run
+    from hfvctl.sim.metrics import envelope_margin
+    from hfvctl.sim.scenarios import Scenario, run
 
     res = run(Scenario(case="ideal", preset="paper", t_final=2.0))
     assert res.status == "diverged"

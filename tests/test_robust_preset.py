@@ -12,7 +12,7 @@ import warnings
 import numpy as np
 import pytest
 
-from hfvctl.controllers import (
+from hfvctl.blocks.controllers import (
     PRESETS,
     STAGES,
     ControllerParams,
@@ -21,10 +21,10 @@ from hfvctl.controllers import (
     get_preset,
     resolve_controller,
 )
-from hfvctl.integrate import SolverSettings
-from hfvctl.metrics import compute_metrics
-from hfvctl.scenarios import Scenario, run
-from hfvctl.stability import integral_stability, local_stability, loop_margins
+from hfvctl.loop.stability import integral_stability, local_stability, loop_margins
+from hfvctl.sim.integrate import SolverSettings
+from hfvctl.sim.metrics import compute_metrics
+from hfvctl.sim.scenarios import Scenario, run
 
 CASES = ("ideal", "deadzone", "hysteresis")
 FINE = SolverSettings(rtol=1e-10, atol=1e-12, atol_large=1e-9)
@@ -169,7 +169,7 @@ def test_small_dispersed_campaign_meets_the_campaign_targets(tmp_path):
     |e_V(200)| ≤ 1e-4 ft/s, |e_h(200)| ≤ 1e-3 ft and no bursts; p95 of max |e_h|
     after 20 s ≤ 2 ft (the issue's ≥ 95 % on n ≥ 200 is measured by
     analysis/robust_preset.py)."""
-    from hfvctl.campaign import CampaignSpec, read_rows, run_campaign
+    from hfvctl.studies.campaign import CampaignSpec, read_rows, run_campaign
 
     spec = CampaignSpec(n=20, seed=1, controllers=("aatc",), preset="robust",
                         dispersion="10%")

@@ -6,8 +6,8 @@ import math
 import numpy as np
 import pytest
 
-from hfvctl.metrics import compute_metrics, max_abs_after
-from hfvctl.scenarios import Scenario, SimulationDiverged, SolverSettings, run
+from hfvctl.sim.metrics import compute_metrics, max_abs_after
+from hfvctl.sim.scenarios import Scenario, SimulationDiverged, SolverSettings, run
 
 V0, H0, VC, HC = 7700.0, 85000.0, 8000.0, 86000.0   # SPEC 4 / 6
 WN, ZETA = 0.03, 0.95                              # SPEC 4
@@ -119,7 +119,7 @@ def test_unknown_backend():
 @pytest.mark.slow
 def test_six_run_comparison_meets_spec7():
     """SPEC 7 acceptance on the 200 s climb, 3 cases x AATC/CATC, tuned preset."""
-    from hfvctl.study import run_comparison
+    from hfvctl.studies.comparison import run_comparison
 
     res = run_comparison(jobs=2)
     assert set(res) == {"ideal", "deadzone", "hysteresis"}

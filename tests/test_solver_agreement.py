@@ -11,9 +11,9 @@ absolute bounds: 1e-6 ft/s and 1e-5 ft, a tenth of the preset's own targets.
 
 import pytest
 
-from hfvctl.metrics import max_abs_after
-from hfvctl.scenarios import SolverSettings
-from hfvctl.study import comparison_scenarios, run_many
+from hfvctl.sim.metrics import max_abs_after
+from hfvctl.sim.scenarios import SolverSettings
+from hfvctl.studies.comparison import comparison_scenarios, run_many
 
 REFERENCE = SolverSettings("LSODA", rtol=1e-10)
 

@@ -1,4 +1,4 @@
-"""The traced loop (hfvctl.tracing) against python-control's own evaluation of the same system.
+"""The traced loop (hfvctl.sim.tracing) against python-control's own evaluation of the same system.
 
 python-control's ``dynamics`` / ``output`` (numeric fixed point over the blocks)
 is the independent reference: the traced CasADi function must give the same
@@ -16,12 +16,12 @@ import control as ct
 import numpy as np
 import pytest
 
-from hfvctl.actuators import ActuatorLimits
-from hfvctl.closedloop import ClosedLoopSpec
-from hfvctl.envelope import Envelope
-from hfvctl.params import HFVParams
-from hfvctl.scenarios import Scenario, UntraceableWarning, run
-from hfvctl.tracing import (
+from hfvctl.blocks.actuators import ActuatorLimits
+from hfvctl.loop.closedloop import ClosedLoopSpec
+from hfvctl.model.envelope import Envelope
+from hfvctl.model.params import HFVParams
+from hfvctl.sim.scenarios import Scenario, UntraceableWarning, run
+from hfvctl.sim.tracing import (
     UntraceableBlock,
     check_traceable,
     parameter_values,

@@ -1,4 +1,4 @@
-"""Tests of hfvctl.trim: trim values (SPEC 2), independent trim checks,
+"""Tests of hfvctl.model.trim: trim values (SPEC 2), independent trim checks,
 linearisation vs finite differences of the oracle, modes and zeros."""
 
 import math
@@ -11,8 +11,8 @@ import pytest
 import scipy.linalg
 from conftest import SPEC_STATES
 
-from hfvctl.params import HFVParams
-from hfvctl.trim import (
+from hfvctl.model.params import HFVParams
+from hfvctl.model.trim import (
     NoTrimError,
     calibrate_flexible_forcing,
     linearize_cruise,

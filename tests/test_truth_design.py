@@ -5,11 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from hfvctl.closedloop import ClosedLoopSpec
-from hfvctl.disturbances import BandLimitedNoise, Disturbances, Sinusoid, Step
-from hfvctl.params import HFVParams
-from hfvctl.scenarios import Scenario, run
-from hfvctl.trim import trim_cruise
+from hfvctl.loop.closedloop import ClosedLoopSpec
+from hfvctl.model.params import HFVParams
+from hfvctl.model.trim import trim_cruise
+from hfvctl.sim.disturbances import BandLimitedNoise, Disturbances, Sinusoid, Step
+from hfvctl.sim.scenarios import Scenario, run
 
 TRUTH = HFVParams(CL_a=4.6773 * 1.08, m=300.0 * 0.97, CM_0=0.18979 * 1.05)
 
@@ -44,7 +44,7 @@ def test_model_mismatch_shows_up_as_a_transient_that_perfect_knowledge_does_not_
 def test_a_vehicle_with_no_trim_is_a_result_not_a_crash():
     # thrust 20x too weak to hold 7700 ft/s: trim would need Phi > 1.5 (SPEC 2 bound)
     weak = HFVParams(beta=tuple(0.05 * b for b in HFVParams().beta))
-    from hfvctl.trim import NoTrimError
+    from hfvctl.model.trim import NoTrimError
 
     with pytest.raises(NoTrimError, match="Phi = 4.89 is above its upper bound 1.5"):
         trim_cruise(7700.0, 85000.0, weak)     # 0.2681 / 0.05 ≈ 5: Phi scales with 1/β

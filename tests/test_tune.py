@@ -15,8 +15,8 @@ import time
 import numpy as np
 import pytest
 
-from hfvctl.controllers import PRESETS, load_preset
-from hfvctl.tune import (
+from hfvctl.blocks.controllers import PRESETS, load_preset
+from hfvctl.studies.tune import (
     INFEASIBLE,
     UNFINISHED,
     Tunable,
@@ -41,7 +41,7 @@ def _strip(rows):
 
 
 def _rows(out, study="tune"):
-    from hfvctl.store import Store
+    from hfvctl.studies.store import Store
 
     with Store(out / "store.sqlite") as st:
         return _strip(st.rows(study))
@@ -62,7 +62,7 @@ def test_log_and_linear_ranges_map_the_unit_box_by_hand():
 
 
 def test_a_tunables_file_reads_dotted_keys_and_writes_back(tmp_path):
-    from hfvctl.tune import load_tunables, tunables_to_toml
+    from hfvctl.studies.tune import load_tunables, tunables_to_toml
 
     path = tmp_path / "t.toml"
     path.write_text('h.k = [0.05, 2.0, "log"]\nV.ki = [0, 40]\niota0 = [0.01, 1.0, "log"]\n')
@@ -160,7 +160,7 @@ def test_the_cost_puts_every_feasible_candidate_first():
 # ------------------------------------------------------------------ runs
 
 def test_the_model_set_is_the_campaigns_runs_and_validation_equals_a_campaign(tmp_path):
-    from hfvctl.campaign import CampaignSpec, CampaignStore, run_campaign
+    from hfvctl.studies.campaign import CampaignSpec, CampaignStore, run_campaign
 
     spec = TuneSpec(**_SMALL)
     res = tune(spec, tmp_path / "t", validation=3, validation_seed=7)
@@ -251,7 +251,7 @@ def test_the_tuned_preset_file_reruns_through_simulate_to_the_stored_numbers(tmp
     assert design.h.k == pytest.approx(summary["tuned"]["h.k"], rel=1e-15)
     nominal = [r for r in _rows(out) if r["evaluation"] == best and r["model_kind"] ==
                "nominal"][0]
-    from hfvctl.campaign import CampaignSpec
+    from hfvctl.studies.campaign import CampaignSpec
 
     seed = CampaignSpec(n=1, seed=3).scenario(nominal["run"], "hysteresis", "aatc").seed
     sim = subprocess.run(_CLI + ["simulate", "--case", "hysteresis", "--preset",
@@ -289,7 +289,7 @@ def test_sigkill_then_rerun_runs_no_committed_model_run_again(tmp_path):
     ref = subprocess.run(_CLI + args + ["--out", str(tmp_path / "ref")], capture_output=True,
                          text=True, timeout=900)
     assert ref.returncode == 0, ref.stderr
-    from hfvctl.store import Store
+    from hfvctl.studies.store import Store
 
     total = 12 * 4
     out = tmp_path / "k"
@@ -346,8 +346,8 @@ def test_bad_tune_input_exits_2_with_one_line_and_writes_nothing(tmp_path, tunab
 
 
 def test_worst_samples_join_the_model_set_in_dispersion_order(tmp_path):
-    from hfvctl.tune import worst_variates
-    from hfvctl.uncertainty import spec_at_level
+    from hfvctl.studies.dispersions import spec_at_level
+    from hfvctl.studies.tune import worst_variates
 
     disp = spec_at_level(0.2)
     fields = [d.field for d in disp.dispersions]
@@ -399,7 +399,7 @@ def _disk_margin_by_hand(L) -> float:
 
 
 def test_the_disk_margin_requirement_is_robust_s_margins_counted_on_the_nominal(tmp_path):
-    from hfvctl.stability import design_margins
+    from hfvctl.loop.stability import design_margins
 
     loops = design_margins("robust")
     # the margins the requirement reads, against the definition (grid: 0.5 % agreement)

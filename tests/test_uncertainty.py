@@ -1,4 +1,4 @@
-"""hfvctl.uncertainty: SPEC 9 dispersions, checked against values computed here.
+"""hfvctl.studies.dispersions: SPEC 9 dispersions, checked against values computed here.
 
 References are independent of the module: the SPEC 9 table is typed again
 below from the SPEC, the expected sample values are recomputed from a
@@ -18,15 +18,15 @@ import numpy as np
 import pytest
 from scipy.stats import norm
 
-from hfvctl.actuators import (
+from hfvctl.blocks.actuators import (
     CASE1_DEADZONE,
     CASE2_HYSTERESIS,
     BoucWenParams,
     DeadZoneParams,
     case_actuators,
 )
-from hfvctl.params import HFVParams
-from hfvctl.uncertainty import (
+from hfvctl.model.params import HFVParams
+from hfvctl.studies.dispersions import (
     Dispersion,
     DispersionSpec,
     Sample,

@@ -12,8 +12,8 @@ import time
 import numpy as np
 import pytest
 
-from hfvctl.uncertainty import sample_generator, spec_at_level
-from hfvctl.worstcase import SearchSpec, search
+from hfvctl.studies.dispersions import sample_generator, spec_at_level
+from hfvctl.studies.worstcase import SearchSpec, search
 
 _CLI = [sys.executable, "-m", "hfvctl.cli"]
 # 2 s runs; the nominal model ends at e_h = -0.44 ft, so this bound fails there already
@@ -120,7 +120,7 @@ def test_sigkill_then_rerun_runs_no_committed_evaluation_again(tmp_path):
     out = tmp_path / "k"
     proc = subprocess.Popen(_CLI + args + ["--out", str(out)], stdout=subprocess.DEVNULL,
                             stderr=subprocess.DEVNULL)
-    from hfvctl.store import Store
+    from hfvctl.studies.store import Store
 
     deadline = time.monotonic() + 600
     committed = 0
@@ -194,7 +194,7 @@ def test_bad_search_input_exits_2_with_one_line_and_writes_nothing(tmp_path, fla
 
 
 def test_margin_stops_at_the_first_level_with_a_violation(tmp_path):
-    from hfvctl.worstcase import margin
+    from hfvctl.studies.worstcase import margin
 
     # |e_h(2 s)| <= 1 ft: the nominal model meets it (0.44 ft), a 20 % box has samples that do not
     spec = SearchSpec(**{**_SMALL, "requirements": ("abs(e_h_final) <= 1",)})

@@ -3,7 +3,7 @@
 import control as ct
 import numpy as np
 
-from hfvctl.controllers import PRESETS, controller_block
+from hfvctl.blocks.controllers import PRESETS, controller_block
 
 
 def aatc_again(design_params, trim):

@@ -1,0 +1,1 @@
+"""The closed loop joined by signal name, and its linear stability and margins."""

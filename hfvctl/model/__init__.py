@@ -1,0 +1,1 @@
+"""The vehicle: parameters, the equations of motion, the plant block, trim, the envelope."""

@@ -1,0 +1,2 @@
+"""Simulation: tracing into CasADi, integration, the engine entry, scenarios, disturbances,
+metrics."""
