@@ -305,6 +305,7 @@ def _child_phases(a) -> None:
         __import__(mod)
         imports[mod] = time.perf_counter() - t
     root = _check_root(a.expect_root)
+    import hfvctl.cli.commands.simulate as cli_sim
     import hfvctl.cli.main as cli
     import hfvctl.loop.closedloop as cl
     import hfvctl.model.trim as trim_mod
@@ -328,8 +329,8 @@ def _child_phases(a) -> None:
                                *engine,
                                (ig, "_build_integrator", "integrator_build"),
                                (sm, "_package", "outputs_and_package"),
-                               (sm, "run", "run"), (cli, "_scenario", "cli_scenario"),
-                               (cli, "_write_run", "write_csv_metrics"),
+                               (sm, "run", "run"), (cli_sim, "_scenario", "cli_scenario"),
+                               (cli_sim, "_write_run", "write_csv_metrics"),
                                (sf, "save_scenario", "write_scenario_toml")):
         setattr(owner, name, _timed(acc, label, getattr(owner, name)))
     phases = []

@@ -409,7 +409,7 @@ def _campaign_args(extra):
 
 
 def _spec(extra):
-    from hfvctl.cli.main import _campaign_spec
+    from hfvctl.cli.commands.campaign import _campaign_spec
     from hfvctl.studies.dispersions import parse_dispersion
 
     args = _campaign_args(extra)

@@ -7,6 +7,8 @@ Commands import this module; it imports no command (the CLI's one direction).
 from __future__ import annotations
 
 import argparse
+import csv
+import io
 import json
 import math
 import os
@@ -175,3 +177,87 @@ def workers_of(args) -> int:
 
         _require_dask()
     return args.workers or max(1, min(2, os.cpu_count() or 1))
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # one line, exit 2 (argparse prints usage too)
+        self.exit(EXIT_BAD_INPUT, f"hfvctl: error: {message}\n")
+
+
+def _cplx(re, im) -> str:
+    return f"{re:+.4f}" if abs(im) < 1e-12 else f"{re:+.4f} {im:+.4f}j"
+
+
+def _csv_text(result) -> str:
+    from hfvctl.loop.closedloop import OUTPUT_UNITS
+
+    buf = io.StringIO()
+    w = csv.writer(buf)
+    names = list(result.output_labels)
+    w.writerow(["t [s]"] + [f"{n} [{OUTPUT_UNITS.get(n, '-')}]" for n in names])
+    data = np.vstack([result.t, result.outputs]).T
+    for row in data:
+        w.writerow([f"{v:.10g}" for v in row])
+    return buf.getvalue()
+
+
+def _stem(scenario) -> str:
+    return f"{scenario.case}_{scenario.controller_name.replace(':', '.')}"
+
+
+# ---------------------------------------------------------------- options several commands take
+
+#: Names the parser offers before any library module is imported (python-control costs
+#: seconds to import): tests/test_cli_registry.py checks them against the library's.
+PRESET_NAMES = ("paper", "tuned", "tuned_floor", "robust")
+CASE_NAMES = ("ideal", "deadzone", "hysteresis")
+BACKEND_NAMES = ("compiled", "interconnect")
+
+
+def preset_help() -> str:
+    return (f"a preset name ({', '.join(PRESET_NAMES)}) or a preset file FILE.toml "
+            "('hfvctl preset NAME > FILE.toml' writes one to start from)")
+
+
+def flight_condition(sp) -> None:
+    """``--V``, ``--h``, ``--params``, ``--json``: the options of ``trim`` and ``linearize``."""
+    sp.add_argument("--V", type=_positive_float, default=7700.0, help="speed [ft/s]")
+    sp.add_argument("--h", type=_finite_float, default=85000.0, help="altitude [ft]")
+    sp.add_argument("--params", help="parameter file (.toml or .json)")
+    sp.add_argument("--json", action="store_true", help="print JSON")
+
+
+def run_options(sp, defaults: bool = True, own_blocks: bool = True) -> None:
+    """The options of a command that runs simulations.
+
+    ``defaults=False`` leaves them unset (``simulate``: only the flags given override
+    ``--scenario``); ``own_blocks=False`` for a command that runs the built-in blocks on
+    the compiled loop only.
+    """
+    from hfvctl.sim.integrate import METHODS, SolverSettings
+
+    d = (lambda v: v) if defaults else (lambda v: None)
+    sp.add_argument("--preset", type=_preset, default=d("tuned"), metavar="NAME|FILE.toml",
+                    help=preset_help() + ("" if defaults else "; default tuned"))
+    sp.add_argument("--t-final", type=_positive_float, default=d(200.0), help="horizon [s]")
+    if own_blocks:
+        sp.add_argument("--backend", choices=list(BACKEND_NAMES) + ["fast"], default="compiled",
+                        help="compiled (the loop traced into CasADi; 'fast' is its old "
+                             "name) or interconnect (python-control's dynamics)")
+    sp.add_argument("--method", choices=list(METHODS), default=None,
+                    help=f"integrator, default {SolverSettings().method} (CVODE-*: CasADi's "
+                         "CVODES on the compiled backend, scikit-sundae on interconnect; "
+                         "others solve_ivp)")
+    sp.add_argument("--rtol", type=_positive_float, default=None,
+                    help=f"relative tolerance, default {SolverSettings().rtol:g} "
+                         "(range per method: see README)")
+    sp.add_argument("--sample-rate", type=_positive_float, default=d(20.0),
+                    help="output samples per second [Hz]")
+    if own_blocks:
+        sp.add_argument("--actuator-phi", metavar="MODULE:FUNCTION",
+                        help="a Phi actuator of your own: f('Phi') -> system")
+        sp.add_argument("--actuator-de", metavar="MODULE:FUNCTION",
+                        help="a delta_e actuator of your own: f('delta_e') -> system")
+        sp.add_argument("--params", help="parameter file (.toml or .json)")
+    sp.add_argument("--no-figures", action="store_true")
+    sp.add_argument("--out", required=True, help="output directory")

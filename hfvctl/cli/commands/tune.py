@@ -7,18 +7,17 @@ import shlex
 import sys
 from pathlib import Path
 
-from hfvctl.cli.options import workers_of
+from hfvctl.cli.commands import COMMANDS
+from hfvctl.cli.options import CASE_NAMES, run_options, workers_of
 
 __all__ = ["add_parser", "cmd_tune"]
 
 
-def add_parser(sub, run_options) -> None:
-    """Register ``tune`` on the subparsers ``sub`` (``run_options``: the shared flags)."""
-    from hfvctl.blocks.actuators import ACTUATOR_CASES
+def add_parser(sub) -> None:
+    """Register ``tune`` on the subparsers ``sub``."""
 
-    sp = sub.add_parser("tune", help="tune a preset (or your factory's keyword arguments) "
-                        "against requirements over many models")
-    run_options(sp)
+    sp = sub.add_parser("tune", help=COMMANDS["tune"])
+    run_options(sp, own_blocks=False)
     sp.add_argument("--tunables", required=True, metavar="FILE",
                     help="TOML of ranges over preset fields, e.g. h.k = [0.05, 2.0, \"log\"], "
                          "V.ki = [0, 40], or over a factory's keyword arguments, "
@@ -39,7 +38,7 @@ def add_parser(sub, run_options) -> None:
                          "and the optimiser")
     sp.add_argument("--worst", action="append", metavar="worstcase.json",
                     help="add a worst-case search's worst sample to the model set; repeat")
-    sp.add_argument("--case", choices=list(ACTUATOR_CASES), default="hysteresis")
+    sp.add_argument("--case", choices=list(CASE_NAMES), default="hysteresis")
     sp.add_argument("--controller", default="aatc", metavar="aatc|catc|MODULE:FUNCTION",
                     help="the preset's law, or a factory of your own f(design_params, "
                          "design_trim, **kwargs) whose kw.NAME tunables are searched")

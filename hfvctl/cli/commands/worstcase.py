@@ -9,25 +9,25 @@ import io
 import sys
 from pathlib import Path
 
-from hfvctl.cli.options import workers_of
+from hfvctl.cli.commands import COMMANDS
+from hfvctl.cli.options import CASE_NAMES, run_options, workers_of
 
 __all__ = ["add_parser", "cmd_worstcase"]
 
 
-def add_parser(sub, run_options) -> None:
-    """Register ``worstcase`` on the subparsers ``sub`` (``run_options``: the shared flags)."""
-    from hfvctl.blocks.actuators import ACTUATOR_CASES
+def add_parser(sub) -> None:
+    """Register ``worstcase`` on the subparsers ``sub``."""
     from hfvctl.studies.worstcase import OPTIMISERS
 
-    sp = sub.add_parser("worstcase", help="worst-case search over the uncertainty box")
-    run_options(sp)
+    sp = sub.add_parser("worstcase", help=COMMANDS["worstcase"])
+    run_options(sp, own_blocks=False)
     sp.add_argument("--require", action="append", required=True, metavar="REQUIREMENT",
                     help="'envelope', 'no chattering', 'METRIC <= BOUND' or "
                          "'abs(METRIC) <= BOUND' (metrics: runs.csv columns); repeat for "
                          "several (the search minimises the smallest robustness)")
     sp.add_argument("--budget", type=int, default=100, help="evaluations (runs) per search")
     sp.add_argument("--seed", type=int, default=0, help="seed of the search and the noise")
-    sp.add_argument("--case", choices=list(ACTUATOR_CASES), default="hysteresis")
+    sp.add_argument("--case", choices=list(CASE_NAMES), default="hysteresis")
     sp.add_argument("--controller", choices=["aatc", "catc", "lqr"], default="aatc")
     sp.add_argument("--dispersion", default="10%", metavar="LEVEL|FILE",
                     help="the box: SPEC 9 groups at a level ('20%%') or a TOML file")
