@@ -16,6 +16,8 @@ import sys
 import time
 
 import pytest
+from clirun import CLI as _CLI
+from clirun import run_cli
 
 from hfvctl.model.params import save_params
 from hfvctl.studies.campaign import (
@@ -111,7 +113,6 @@ def test_separate_dask_scheduler_and_worker_give_the_same_rows(serial, tmp_path)
                 p.kill()
 
 
-_CLI = [sys.executable, "-m", "hfvctl.cli"]
 
 
 def _env() -> dict:
@@ -171,8 +172,7 @@ def test_interrupted_campaign_resumes_without_losing_or_repeating_runs(
         assert err.strip().splitlines()[-1].startswith("interrupted")
     else:
         assert proc.returncode == -signal.SIGKILL
-    again = subprocess.run(_CLI + _INTERRUPT_ARGS + ["--out", str(out)], capture_output=True,
-                           text=True, timeout=300)
+    again = run_cli(_INTERRUPT_ARGS + ["--out", str(out)])
     assert again.returncode == 0, again.stderr
     rows = read_rows(out / "runs.csv")
     keys = [(r["run"], r["case"], r["controller"]) for r in rows]
@@ -189,11 +189,10 @@ def test_a_row_rerun_alone_through_simulate_gives_the_same_numbers(serial, tmp_p
             f"[{s}]\n" + "".join(f"{k} = {v!r}\n" for k, v in f.items())
             for s, f in sample.actuators.items()))
         out = tmp_path / f"sim{row['run']}{row['controller']}"
-        proc = subprocess.run(_CLI + [
+        proc = run_cli([
             "simulate", "--case", row["case"], "--controller", row["controller"],
             "--t-final", str(SPEC["t_final"]), "--params", str(params), "--design-params",
-            "nominal", "--actuator-params", str(act), "--no-figures", "--out", str(out)],
-            capture_output=True, text=True, timeout=300)
+            "nominal", "--actuator-params", str(act), "--no-figures", "--out", str(out)])
         assert proc.returncode == 0, proc.stderr
         m = json.loads((out / "metrics.json").read_text())
         for key, name in (("e_V_final", "e_V"), ("e_h_final", "e_h")):
@@ -226,8 +225,7 @@ def test_bad_campaign_input_is_one_line_exit_2_and_runs_nothing(args, match, tmp
             (tmp_path / name).write_text(text)
             args[i] = str(tmp_path / name)
     out = tmp_path / "out"
-    proc = subprocess.run(_CLI + ["campaign", "--n", "2", "--out", str(out)] + args,
-                          capture_output=True, text=True, timeout=120)
+    proc = run_cli(["campaign", "--n", "2", "--out", str(out)] + args)
     assert proc.returncode == 2, proc.stderr
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("hfvctl: error:"), proc.stderr

@@ -18,6 +18,7 @@ import time
 
 import numpy as np
 import pytest
+from clirun import CLI as _CLI
 
 from hfvctl.model.params import HFVParams
 from hfvctl.studies.campaign import (
@@ -32,8 +33,6 @@ from hfvctl.studies.campaign import (
     summarize_store,
 )
 from hfvctl.studies.store import Store
-
-_CLI = [sys.executable, "-m", "hfvctl.cli"]
 
 
 def _env() -> dict:

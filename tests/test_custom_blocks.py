@@ -8,19 +8,19 @@ import json
 import math
 import signal
 import subprocess
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 import pytest
+from clirun import CLI as _CLI
+from clirun import run_cli
 from userblocks import ENV
 
 from hfvctl.loop.closedloop import ClosedLoopSpec
 from hfvctl.sim.scenario_file import load_scenario, save_scenario, scenario_from_toml
 from hfvctl.sim.scenarios import Scenario, run
 
-_CLI = [sys.executable, "-m", "hfvctl.cli"]
 _ENV = ENV  # the CLI subprocesses import userblocks
 
 
@@ -103,9 +103,8 @@ def test_lqr_runs_the_three_cases_without_diverging(case):
 def test_bad_controller_blocks_are_one_line_exit_2(target, match, tmp_path):
     import re
 
-    proc = subprocess.run(_CLI + ["simulate", "--controller", target, "--t-final", "2",
-                                  "--no-figures", "--out", str(tmp_path / "o")],
-                          capture_output=True, text=True, env=_ENV, timeout=120)
+    proc = run_cli(["simulate", "--controller", target, "--t-final", "2",
+                                  "--no-figures", "--out", str(tmp_path / "o")])
     assert proc.returncode == 2
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("hfvctl: error:"), proc.stderr
@@ -114,9 +113,8 @@ def test_bad_controller_blocks_are_one_line_exit_2(target, match, tmp_path):
 
 
 def test_bad_actuator_block_is_one_line_exit_2(tmp_path):
-    proc = subprocess.run(_CLI + ["simulate", "--actuator-de", "userblocks.blocks:no_commands",
-                                  "--t-final", "2", "--no-figures", "--out", str(tmp_path)],
-                          capture_output=True, text=True, env=_ENV, timeout=120)
+    proc = run_cli(["simulate", "--actuator-de", "userblocks.blocks:no_commands",
+                                  "--t-final", "2", "--no-figures", "--out", str(tmp_path)])
     assert proc.returncode == 2
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and "delta_e actuator" in lines[0], proc.stderr
@@ -124,21 +122,19 @@ def test_bad_actuator_block_is_one_line_exit_2(tmp_path):
 
 def test_scenario_file_reproduces_a_run_bit_for_bit_and_flags_override_it(tmp_path):
     a, b, c = (tmp_path / n for n in "abc")
-    first = subprocess.run(_CLI + ["simulate", "--case", "deadzone", "--t-final", "15",
+    first = run_cli(["simulate", "--case", "deadzone", "--t-final", "15",
                                    "--V-c", "7850", "--h0", "85100", "--no-figures",
-                                   "--out", str(a)], capture_output=True, text=True, timeout=300)
+                                   "--out", str(a)])
     assert first.returncode == 0, first.stderr
     sc = load_scenario(a / "scenario.toml")
     assert (sc.case, sc.V_c, sc.h0, sc.t_final) == ("deadzone", 7850.0, 85100.0, 15.0)
-    again = subprocess.run(_CLI + ["simulate", "--scenario", str(a / "scenario.toml"),
-                                   "--no-figures", "--out", str(b)], capture_output=True,
-                           text=True, timeout=300)
+    again = run_cli(["simulate", "--scenario", str(a / "scenario.toml"),
+                                   "--no-figures", "--out", str(b)])
     assert again.returncode == 0, again.stderr
     assert (a / "deadzone_aatc.csv").read_bytes() == (b / "deadzone_aatc.csv").read_bytes()
     assert (a / "metrics.json").exists()
-    over = subprocess.run(_CLI + ["simulate", "--scenario", str(a / "scenario.toml"),
-                                  "--t-final", "5", "--no-figures", "--out", str(c)],
-                          capture_output=True, text=True, timeout=300)
+    over = run_cli(["simulate", "--scenario", str(a / "scenario.toml"),
+                                  "--t-final", "5", "--no-figures", "--out", str(c)])
     assert over.returncode == 0, over.stderr
     sc_c = load_scenario(c / "scenario.toml")
     assert sc_c.t_final == 5.0 and sc_c.V_c == 7850.0 and sc_c.case == "deadzone"
@@ -183,18 +179,16 @@ def test_bad_scenario_files_are_one_line_exit_2(text, match, tmp_path):
     path.write_text(text)
     with pytest.raises(ValueError, match=match):
         scenario_from_toml(text, str(path))
-    proc = subprocess.run(_CLI + ["simulate", "--scenario", str(path), "--out",
-                                  str(tmp_path / "o")], capture_output=True, text=True,
-                          timeout=120)
+    proc = run_cli(["simulate", "--scenario", str(path), "--out",
+                                  str(tmp_path / "o")])
     assert proc.returncode == 2
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and re.search(match, lines[0]), proc.stderr
 
 
 def test_missing_scenario_file_is_one_line_exit_2(tmp_path):
-    proc = subprocess.run(_CLI + ["simulate", "--scenario", str(tmp_path / "nope.toml"),
-                                  "--out", str(tmp_path / "o")], capture_output=True,
-                          text=True, timeout=120)
+    proc = run_cli(["simulate", "--scenario", str(tmp_path / "nope.toml"),
+                                  "--out", str(tmp_path / "o")])
     assert proc.returncode == 2 and "nope.toml" in proc.stderr
     assert len(proc.stderr.strip().splitlines()) == 1
 
@@ -225,10 +219,9 @@ def test_time_response_data_has_the_named_signals():
 
 
 def test_compare_with_lqr_and_your_own_block_writes_histories_and_scenarios(tmp_path):
-    proc = subprocess.run(_CLI + ["compare", "--controllers",
+    proc = run_cli(["compare", "--controllers",
                                   "aatc,lqr,userblocks.blocks:aatc_again", "--t-final", "10",
-                                  "--no-figures", "--jobs", "2", "--out", str(tmp_path)],
-                          capture_output=True, text=True, env=_ENV, timeout=600)
+                                  "--no-figures", "--jobs", "2", "--out", str(tmp_path)])
     assert proc.returncode == 0, proc.stderr
     m = json.loads((tmp_path / "metrics.json").read_text())
     assert set(m["hysteresis"]) == {"aatc", "lqr", "userblocks.blocks:aatc_again"}

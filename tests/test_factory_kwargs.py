@@ -7,10 +7,10 @@ tune) over them must equal the built-in one with those preset fields."""
 import json
 import re
 import subprocess
-import sys
 
 import numpy as np
 import pytest
+from clirun import CLI as _CLI
 from userblocks import ENV
 
 from hfvctl.blocks.controllers import PRESETS
@@ -27,7 +27,7 @@ from hfvctl.studies.tune import (
 )
 
 FACTORY = "userblocks.blocks:aatc_gains"
-_CLI = [sys.executable, "-m", "hfvctl.cli"]
+
 _ENV = ENV  # the CLI subprocesses import userblocks
 
 

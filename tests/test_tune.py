@@ -9,11 +9,12 @@ import os
 import re
 import signal
 import subprocess
-import sys
 import time
 
 import numpy as np
 import pytest
+from clirun import CLI as _CLI
+from clirun import run_cli
 
 from hfvctl.blocks.controllers import PRESETS, load_preset
 from hfvctl.studies.tune import (
@@ -27,7 +28,6 @@ from hfvctl.studies.tune import (
     tune,
 )
 
-_CLI = [sys.executable, "-m", "hfvctl.cli"]
 _TUNABLES = {"h": {"k": [0.2, 1.0, "log"]}, "gamma": {"ki": [0.0, 20.0]}}
 # 2 s runs of `robust` at L = 20 %; |e_h(2 s)| is 0.1-0.6 ft there, so the bound separates
 _SMALL = dict(tunables=parse_tunables(_TUNABLES), preset="robust", models=2, dispersion="20%",
@@ -243,7 +243,7 @@ def test_the_tuned_preset_file_reruns_through_simulate_to_the_stored_numbers(tmp
             "--budget", "4", "--popsize", "3", "--require", "envelope",
             "--objective", "max(abs(e_h_final))", "--validate", "0", "--workers", "1",
             "--out", str(out)]
-    proc = subprocess.run(_CLI + args, capture_output=True, text=True, timeout=600)
+    proc = run_cli(args)
     assert proc.returncode == 0, proc.stderr
     summary = json.loads((out / "tune.json").read_text())
     best = summary["best_evaluation"]
@@ -254,21 +254,19 @@ def test_the_tuned_preset_file_reruns_through_simulate_to_the_stored_numbers(tmp
     from hfvctl.studies.campaign import CampaignSpec
 
     seed = CampaignSpec(n=1, seed=3).scenario(nominal["run"], "hysteresis", "aatc").seed
-    sim = subprocess.run(_CLI + ["simulate", "--case", "hysteresis", "--preset",
+    sim = run_cli(["simulate", "--case", "hysteresis", "--preset",
                                  str(out / "tuned_preset.toml"), "--t-final", "2",
                                  "--seed", str(seed), "--no-figures", "--out",
-                                 str(tmp_path / "sim")],
-                         capture_output=True, text=True, timeout=300)
+                                 str(tmp_path / "sim")])
     assert sim.returncode == 0, sim.stderr
     m = json.loads((tmp_path / "sim" / "metrics.json").read_text())
     assert m["e_h"]["final"] == pytest.approx(nominal["e_h_final"], rel=1e-9)
     assert m["e_V"]["final"] == pytest.approx(nominal["e_V_final"], rel=1e-9)
     # the scenario file simulate wrote holds the preset's contents: it reruns alone
     (out / "tuned_preset.toml").unlink()
-    again = subprocess.run(_CLI + ["simulate", "--scenario", str(tmp_path / "sim" /
+    again = run_cli(["simulate", "--scenario", str(tmp_path / "sim" /
                                                                  "scenario.toml"),
-                                   "--no-figures", "--out", str(tmp_path / "sim2")],
-                           capture_output=True, text=True, timeout=300)
+                                   "--no-figures", "--out", str(tmp_path / "sim2")])
     assert again.returncode == 0, again.stderr
     m2 = json.loads((tmp_path / "sim2" / "metrics.json").read_text())
     assert m2["e_h"]["final"] == m["e_h"]["final"] and m2["e_V"]["final"] == m["e_V"]["final"]
@@ -286,8 +284,7 @@ def test_sigkill_then_rerun_runs_no_committed_model_run_again(tmp_path):
             "--budget", "12", "--popsize", "4", "--require", "envelope",
             "--objective", "max(abs(e_h_final))", "--validate", "0", "--workers", "1",
             "--no-figures"]
-    ref = subprocess.run(_CLI + args + ["--out", str(tmp_path / "ref")], capture_output=True,
-                         text=True, timeout=900)
+    ref = run_cli(args + ["--out", str(tmp_path / "ref")])
     assert ref.returncode == 0, ref.stderr
     from hfvctl.studies.store import Store
 
@@ -310,8 +307,7 @@ def test_sigkill_then_rerun_runs_no_committed_model_run_again(tmp_path):
     with Store(out / "store.sqlite") as st:
         committed = st.count("tune")
     assert 18 <= committed < total
-    again = subprocess.run(_CLI + args + ["--out", str(out)], capture_output=True, text=True,
-                           timeout=900)
+    again = run_cli(args + ["--out", str(out)])
     assert again.returncode == 0, again.stderr
     assert json.loads((out / "tune.json").read_text())["ran_now"] == total - committed
     assert _rows(out) == _rows(tmp_path / "ref")
@@ -338,7 +334,7 @@ def test_bad_tune_input_exits_2_with_one_line_and_writes_nothing(tmp_path, tunab
     out = tmp_path / "o"
     base = ["tune", "--tunables", str(tmp_path / "t.toml"), "--preset", "robust",
             "--t-final", "30", "--out", str(out)]
-    proc = subprocess.run(_CLI + base + flags, capture_output=True, text=True, timeout=120)
+    proc = run_cli(base + flags)
     assert proc.returncode == 2, proc.stderr
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and words in lines[-1], proc.stderr

@@ -6,16 +6,16 @@ import json
 import os
 import signal
 import subprocess
-import sys
 import time
 
 import numpy as np
 import pytest
+from clirun import CLI as _CLI
+from clirun import run_cli
 
 from hfvctl.studies.dispersions import sample_generator, spec_at_level
 from hfvctl.studies.worstcase import SearchSpec, search
 
-_CLI = [sys.executable, "-m", "hfvctl.cli"]
 # 2 s runs; the nominal model ends at e_h = -0.44 ft, so this bound fails there already
 _SMALL = dict(requirements=("abs(e_h_final) <= 0.05",), budget=10, screening=4, t_final=2.0,
               preset="robust", dispersion="20%", seed=3)
@@ -114,8 +114,7 @@ def test_sigkill_then_rerun_runs_no_committed_evaluation_again(tmp_path):
     args = ["worstcase", "--require", "abs(e_h_final) <= 0.05", "--budget", "40",
             "--screening", "8", "--t-final", "4", "--preset", "robust", "--dispersion", "20%",
             "--seed", "3", "--workers", "1", "--no-monte-carlo", "--no-figures"]
-    ref = subprocess.run(_CLI + args + ["--out", str(tmp_path / "ref")], capture_output=True,
-                         text=True, timeout=900)
+    ref = run_cli(args + ["--out", str(tmp_path / "ref")])
     assert ref.returncode == 0, ref.stderr
     out = tmp_path / "k"
     proc = subprocess.Popen(_CLI + args + ["--out", str(out)], stdout=subprocess.DEVNULL,
@@ -138,8 +137,7 @@ def test_sigkill_then_rerun_runs_no_committed_evaluation_again(tmp_path):
     with Store(out / "store.sqlite") as st:
         committed = st.count("worstcase")
     assert 15 <= committed < 40
-    again = subprocess.run(_CLI + args + ["--out", str(out)], capture_output=True, text=True,
-                           timeout=900)
+    again = run_cli(args + ["--out", str(out)])
     assert again.returncode == 0, again.stderr
     summary = json.loads((out / "worstcase.json").read_text())
     assert summary["ran_now"] == 40 - committed        # nothing committed ran again
@@ -150,22 +148,20 @@ def test_sigkill_then_rerun_runs_no_committed_evaluation_again(tmp_path):
 def test_the_worst_sample_reruns_alone_to_the_same_objective(tmp_path):
     out = tmp_path / "w"
     reqs = ["--require", "abs(e_h_final) <= 0.05", "--require", "envelope"]
-    wc = subprocess.run(_CLI + ["worstcase", *reqs, "--budget", "8", "--screening", "4",
+    wc = run_cli(["worstcase", *reqs, "--budget", "8", "--screening", "4",
                                 "--t-final", "2", "--preset", "robust", "--dispersion", "20%",
-                                "--seed", "3", "--workers", "1", "--out", str(out)],
-                        capture_output=True, text=True, timeout=900)
+                                "--seed", "3", "--workers", "1", "--out", str(out)])
     assert wc.returncode == 0, wc.stderr
     summary = json.loads((out / "worstcase.json").read_text())
     for p in ("worst_param.toml", "worst_act.toml", "convergence.png", "evaluations.csv"):
         assert (out / p).exists(), p
     # the parameter and actuator files with the flags the issue names
-    sim = subprocess.run(_CLI + ["simulate", "--case", "hysteresis", "--preset", "robust",
+    sim = run_cli(["simulate", "--case", "hysteresis", "--preset", "robust",
                                  "--t-final", "2", "--params", str(out / "worst_param.toml"),
                                  "--design-params", "nominal", "--actuator-params",
                                  str(out / "worst_act.toml"), "--seed",
                                  str(summary["noise_seed"]), *reqs, "--no-figures",
-                                 "--out", str(tmp_path / "sim")],
-                         capture_output=True, text=True, timeout=300)
+                                 "--out", str(tmp_path / "sim")])
     assert sim.returncode in (0, 3), sim.stderr
     m = json.loads((tmp_path / "sim" / "metrics.json").read_text())
     assert m["robustness"] == pytest.approx(summary["robustness"], rel=1e-9)
@@ -185,8 +181,7 @@ def test_the_worst_sample_reruns_alone_to_the_same_objective(tmp_path):
 ])
 def test_bad_search_input_exits_2_with_one_line_and_writes_nothing(tmp_path, flags, words):
     out = tmp_path / "o"
-    proc = subprocess.run(_CLI + ["worstcase", *flags, "--t-final", "2", "--out", str(out)],
-                          capture_output=True, text=True, timeout=120)
+    proc = run_cli(["worstcase", *flags, "--t-final", "2", "--out", str(out)])
     assert proc.returncode == 2
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and words in lines[0], proc.stderr
