@@ -7,7 +7,7 @@ import secrets
 from collections.abc import Callable
 from pathlib import Path
 
-__all__ = ["atomic_write_text", "atomic_write"]
+__all__ = ["atomic_write_text", "atomic_write", "read_text"]
 
 _ATTEMPTS = 100
 
@@ -62,3 +62,33 @@ def atomic_write(path: Path, write: Callable[[Path], None]) -> None:
 def atomic_write_text(path: Path, text: str) -> None:
     """Write ``text`` to ``path`` through a temporary file and a rename."""
     atomic_write(Path(path), lambda tmp: tmp.write_text(text))
+
+
+def read_text(path, what: str = "file") -> str:
+    """The text of the file ``path``, or an error that names it (as ``what``): missing
+    (``FileNotFoundError``), a directory, or not UTF-8 text (``ValueError``).
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from pathlib import Path
+    >>> from hfvctl._io import read_text
+    >>> with tempfile.TemporaryDirectory() as d:
+    ...     (Path(d) / "b.toml").write_bytes(b"\\xff\\xfe")
+    ...     try:
+    ...         read_text(Path(d) / "b.toml", "preset file")
+    ...     except ValueError as exc:
+    ...         print(str(exc).split(": ")[1])
+    2
+    not UTF-8 text (byte 0xff at position 0)
+    """
+    path = Path(path)
+    if path.is_dir():
+        raise ValueError(f"{what} {str(path)!r} is a directory, not a file")
+    try:
+        return path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise FileNotFoundError(f"{what} not found: {str(path)!r}") from None
+    except UnicodeDecodeError as exc:
+        raise ValueError(f"{what} {str(path)!r}: not UTF-8 text (byte "
+                         f"0x{exc.object[exc.start]:02x} at position {exc.start})") from None

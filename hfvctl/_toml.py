@@ -9,7 +9,6 @@ from __future__ import annotations
 import json
 import math
 from collections.abc import Mapping
-from pathlib import Path
 
 try:
     import tomllib
@@ -29,12 +28,9 @@ def loads(text: str, source: str = "TOML") -> dict:
 
 def load(path, what: str = "file") -> dict:
     """Read a TOML file; a missing file is a ``FileNotFoundError`` naming it (as ``what``)."""
-    path = Path(path)
-    try:
-        text = path.read_text()
-    except FileNotFoundError:
-        raise FileNotFoundError(f"{what} not found: {str(path)!r}") from None
-    return loads(text, str(path))
+    from hfvctl._io import read_text
+
+    return loads(read_text(path, what), str(path))
 
 
 def _key(k: str) -> str:

@@ -194,6 +194,9 @@ class ControllerParams:
                              f"{self.feedforward!r}")
         if not isinstance(self.name, str):
             raise ValueError(f"ControllerParams.name must be a string, got {self.name!r}")
+        if not self.name.isprintable():  # it is printed: a newline or ESC would drive the terminal
+            raise ValueError(f"ControllerParams.name must be printable text (no newline, tab "
+                             f"or escape character), got {self.name!r}")
         for n in ("iota_num", "iota_offset", "iota0"):
             v = getattr(self, n)
             if not (isinstance(v, (int, float)) and not isinstance(v, bool)

@@ -11,7 +11,7 @@ from __future__ import annotations
 import sys
 
 from hfvctl.cli.commands import COMMANDS, module
-from hfvctl.cli.options import EXIT_BAD_INPUT, EXIT_INTERRUPTED, _Parser
+from hfvctl.cli.options import EXIT_BAD_INPUT, EXIT_INTERRUPTED, _Parser, printable
 
 __all__ = ["main"]
 
@@ -39,7 +39,7 @@ def _parser(command: str | None = None, full: bool = True):
 
 def _warning_line(message, category, filename, lineno, file=None, line=None):
     # a warning is one line on stderr, like an error, never a source excerpt
-    print(f"hfvctl: warning: {message}", file=sys.stderr if file is None else file)
+    print(f"hfvctl: warning: {printable(message)}", file=sys.stderr if file is None else file)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -59,7 +59,7 @@ def main(argv: list[str] | None = None) -> int:
         try:
             return int(args.func(args) or 0)
         except (ValueError, FileNotFoundError, OSError) as exc:
-            print(f"hfvctl: error: {exc}", file=sys.stderr)
+            print(f"hfvctl: error: {printable(exc)}", file=sys.stderr)
             return EXIT_BAD_INPUT
         except KeyboardInterrupt:  # worker processes are stopped by the runners
             print("hfvctl: interrupted", file=sys.stderr)

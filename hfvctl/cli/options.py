@@ -181,7 +181,7 @@ def workers_of(args) -> int:
 
 class _Parser(argparse.ArgumentParser):
     def error(self, message):  # one line, exit 2 (argparse prints usage too)
-        self.exit(EXIT_BAD_INPUT, f"hfvctl: error: {message}\n")
+        self.exit(EXIT_BAD_INPUT, f"hfvctl: error: {printable(message)}\n")
 
 
 def _cplx(re, im) -> str:
@@ -203,6 +203,13 @@ def _csv_text(result) -> str:
 
 def _stem(scenario) -> str:
     return f"{scenario.case}_{scenario.controller_name.replace(':', '.')}"
+
+
+def printable(text) -> str:
+    """``text`` for a terminal: control characters (a newline, an escape sequence from a
+    file's string) shown escaped, as ``\\n`` or ``\\x1b``, so that one line stays one line
+    and a file cannot drive the terminal."""
+    return "".join(c if c.isprintable() else repr(c)[1:-1] for c in str(text))
 
 
 # ---------------------------------------------------------------- options several commands take

@@ -38,11 +38,6 @@ from typing import Any
 
 from hfvctl._io import atomic_write_text
 
-try:
-    import tomllib
-except ModuleNotFoundError:  # Python 3.10
-    import tomli as tomllib
-
 __all__ = ["HFVParams", "PROVENANCE", "load_params", "save_params"]
 
 _CFM = "Parker et al. 2007 curve-fit model (CFM), as used by public implementations"
@@ -233,16 +228,25 @@ def load_params(path: str | os.PathLike[str]) -> HFVParams:
     The file holds a flat table of field names; missing fields keep the
     defaults. A TOML file may put them under a ``[hfv]`` table.
     """
+    from hfvctl import _toml
+    from hfvctl._io import read_text
+
     path = Path(path)
     suffix = path.suffix.lower()
-    if suffix == ".toml":
-        data = tomllib.loads(path.read_text())
-        data = data.get("hfv", data)
-    elif suffix == ".json":
-        data = json.loads(path.read_text())
-    else:
+    if suffix not in (".toml", ".json"):
         raise ValueError(f"parameter file must end in .toml or .json, got {path.name!r}")
-    return HFVParams.from_dict(data)
+    text = read_text(path, "parameter file")
+    try:
+        if suffix == ".toml":
+            data = _toml.loads(text, str(path))
+            data = data.get("hfv", data)
+        else:
+            data = json.loads(text)
+        return HFVParams.from_dict(data)
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"{path}: not valid JSON: {exc}") from None
+    except ValueError as exc:  # the file's values: say which file
+        raise ValueError(exc if str(path) in str(exc) else f"{path}: {exc}") from None
 
 
 def _toml_value(value: Any) -> str:

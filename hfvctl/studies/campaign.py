@@ -52,7 +52,7 @@ from pathlib import Path
 import numpy as np
 
 from hfvctl import __version__, _toml
-from hfvctl._io import atomic_write_text
+from hfvctl._io import atomic_write_text, read_text
 from hfvctl.blocks.actuators import ACTUATOR_CASES
 from hfvctl.blocks.controllers import PRESETS, ControllerParams, preset_from_dict, preset_to_dict
 from hfvctl.loop.closedloop import BUILTIN_CONTROLLERS, check_controller_kwargs
@@ -465,7 +465,7 @@ class CampaignStore:
             old = CampaignSpec.from_toml(have[1], str(db)) if have else None
         else:
             store = None
-            old = (CampaignSpec.from_toml(toml_path.read_text(), str(toml_path))
+            old = (CampaignSpec.from_toml(read_text(toml_path, "campaign file"), str(toml_path))
                    if toml_path.exists() else None)
         if old is not None and old != spec:
             if store is not None:

@@ -1,0 +1,65 @@
+"""Files are data, and bad data is one line: a binary file, a directory where a file goes, a
+parameter file's bad value and a preset name that would drive the terminal are refused
+before anything runs, exit status 2, one line that names the file (issue 25, item 6)."""
+
+from __future__ import annotations
+
+import pytest
+from clirun import run_cli
+
+from hfvctl.cli.options import printable
+
+_RUN = ["simulate", "--t-final", "0.5", "--no-figures"]
+
+
+def _one_line(res):
+    assert res.returncode == 2, res.stderr
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("hfvctl: error: "), res.stderr
+    return lines[0]
+
+
+@pytest.fixture
+def files(tmp_path):
+    binary = tmp_path / "binary.toml"
+    binary.write_bytes(b"\xff\xfe\x00\x01 not text")
+    bad_params = tmp_path / "params.toml"
+    bad_params.write_text('m = "heavy"\n')
+    folder = tmp_path / "a_folder.toml"
+    folder.mkdir()
+    return tmp_path, binary, bad_params, folder
+
+
+@pytest.mark.parametrize("flag", ["--preset", "--params", "--disturbance", "--scenario",
+                                  "--actuator-params"])
+def test_a_binary_file_is_named_not_a_codec_error(files, flag):
+    tmp, binary, _, _ = files
+    line = _one_line(run_cli([*_RUN, flag, binary, "--out", tmp / "o"]))
+    assert str(binary) in line and "not UTF-8 text" in line
+    assert not (tmp / "o").exists()
+
+
+@pytest.mark.parametrize("flag", ["--preset", "--params", "--disturbance", "--scenario"])
+def test_a_directory_where_a_file_goes_is_named(files, flag):
+    tmp, _, _, folder = files
+    line = _one_line(run_cli([*_RUN, flag, folder, "--out", tmp / "o"]))
+    assert str(folder) in line and "directory" in line
+
+
+def test_a_parameter_files_bad_value_names_the_file(files):
+    tmp, _, bad_params, _ = files
+    line = _one_line(run_cli([*_RUN, "--params", bad_params, "--out", tmp / "o"]))
+    assert str(bad_params) in line and "HFVParams.m" in line and "'heavy'" in line
+
+
+def test_a_preset_name_that_would_drive_the_terminal_is_refused(tmp_path):
+    text = run_cli(["preset", "tuned"]).stdout
+    evil = tmp_path / "evil.toml"
+    evil.write_text("\n".join('name = "x\\u001b[31mred\\nsecond line"' if ln.startswith("name =")
+                              else ln for ln in text.splitlines()) + "\n")
+    line = _one_line(run_cli([*_RUN, "--preset", evil, "--out", tmp_path / "o"]))
+    assert "\x1b" not in line and "printable" in line and str(evil) in line
+
+
+def test_terminal_text_shows_control_characters_escaped():
+    assert printable("a\nb\x1b[0m\tc αβ ×") == "a\\nb\\x1b[0m\\tc αβ ×"
