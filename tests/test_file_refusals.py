@@ -63,3 +63,64 @@ def test_a_preset_name_that_would_drive_the_terminal_is_refused(tmp_path):
 
 def test_terminal_text_shows_control_characters_escaped():
     assert printable("a\nb\x1b[0m\tc αβ ×") == "a\\nb\\x1b[0m\\tc αβ ×"
+
+
+# ------------------------------------------------------------------ the study's directory
+
+_CAMPAIGN = ["campaign", "--n", "2", "--t-final", "0.5", "--workers", "1",
+             "--controllers", "aatc"]
+
+
+@pytest.fixture(scope="module")
+def a_store(tmp_path_factory):
+    """A real campaign directory (its store, spec and tables), made once."""
+    out = tmp_path_factory.mktemp("campaign") / "c"
+    res = run_cli([*_CAMPAIGN, "--out", out])
+    assert res.returncode == 0, res.stderr
+    return out
+
+
+def test_a_short_horizon_campaign_draws_its_figure(a_store):
+    # the error bands dropped every sample before 1 s: an empty log axis raised after
+    # all the runs (exit 2 once everything had been computed)
+    assert (a_store / "campaign.png").stat().st_size > 0
+
+
+@pytest.mark.parametrize("damage", ["header", "truncated", "garbage in the middle"])
+@pytest.mark.parametrize("command", [_CAMPAIGN, ["worstcase", "--require", "envelope",
+                                                 "--budget", "2", "--t-final", "0.5",
+                                                 "--workers", "1"]])
+def test_a_damaged_store_is_refused_before_any_run_and_left_as_it_is(a_store, tmp_path,
+                                                                    damage, command):
+    import os
+    import shutil
+
+    out = tmp_path / "c"
+    shutil.copytree(a_store, out)
+    store = out / "store.sqlite"
+    for side in ("-wal", "-shm"):   # the reference's committed pages are in the main file
+        (out / f"store.sqlite{side}").unlink(missing_ok=True)
+    data = bytearray(store.read_bytes())
+    if damage == "header":
+        data[:16] = b"not a database!!"
+    elif damage == "truncated":
+        data = data[: len(data) // 2 + 100]
+    else:
+        middle = len(data) // 2
+        data[middle:middle + 4096] = os.urandom(4096)
+    store.write_bytes(bytes(data))
+    before = store.read_bytes()
+    res = run_cli([*command, "--out", out])
+    line = _one_line(res)
+    assert str(store) in line and "not a readable hfvctl store" in line
+    assert res.stdout == "" and store.read_bytes() == before   # no run, nothing written
+
+
+@pytest.mark.parametrize("where", ["a file", "through a file"])
+def test_an_out_that_cannot_be_a_directory_is_refused_before_any_run(tmp_path, where):
+    blocker = tmp_path / "results"
+    blocker.write_text("mine\n")
+    out = blocker if where == "a file" else blocker / "sub" / "c"
+    line = _one_line(run_cli([*_CAMPAIGN, "--out", out]))
+    assert "is a file, not a directory" in line and str(blocker) in line
+    assert blocker.read_text() == "mine\n"

@@ -11,7 +11,7 @@ from __future__ import annotations
 import sys
 
 from hfvctl.cli.commands import COMMANDS, module
-from hfvctl.cli.options import EXIT_BAD_INPUT, EXIT_INTERRUPTED, _Parser, printable
+from hfvctl.cli.options import EXIT_BAD_INPUT, EXIT_INTERRUPTED, _Parser, check_out, printable
 
 __all__ = ["main"]
 
@@ -57,6 +57,8 @@ def main(argv: list[str] | None = None) -> int:
     with warnings.catch_warnings():
         warnings.showwarning = _warning_line
         try:
+            if getattr(args, "out", None) is not None:
+                check_out(args.out)
             return int(args.func(args) or 0)
         except (ValueError, FileNotFoundError, OSError) as exc:
             print(f"hfvctl: error: {printable(exc)}", file=sys.stderr)

@@ -205,6 +205,21 @@ def _stem(scenario) -> str:
     return f"{scenario.case}_{scenario.controller_name.replace(':', '.')}"
 
 
+def check_out(out) -> None:
+    """Refuse an ``--out`` that cannot be the output directory before any work is done: a
+    regular file, a path through a file, or a folder this process may not write in."""
+    path = Path(out)
+    if path.exists() and not path.is_dir():
+        raise ValueError(f"--out {str(path)!r} is a file, not a directory")
+    parent = path
+    while not parent.exists():
+        parent = parent.parent
+    if not parent.is_dir():
+        raise ValueError(f"--out {str(path)!r}: {str(parent)!r} is a file, not a directory")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise ValueError(f"--out {str(path)!r}: {str(parent)!r} is not writable")
+
+
 def printable(text) -> str:
     """``text`` for a terminal: control characters (a newline, an escape sequence from a
     file's string) shown escaped, as ``\\n`` or ``\\x1b``, so that one line stays one line

@@ -217,7 +217,9 @@ def plot_error_band(ax, records: list[dict], case: str, signal: str,
         if band is None:
             continue
         t, p5, p50, p95 = band
-        keep = t >= 1.0  # every error starts at exactly zero: keep the log axis readable
+        # every error starts at exactly zero: keep the log axis readable (and a horizon
+        # under 1 s keeps its second half, not nothing: an empty log axis cannot be drawn)
+        keep = t >= min(1.0, 0.5 * float(t[-1]))
         t, p5, p50, p95 = t[keep], p5[keep], p50[keep], p95[keep]
         style = CONTROLLER_STYLE.get(k, dict(label=k.upper()))
         ax.fill_between(t, np.maximum(p5, 1e-12), np.maximum(p95, 1e-12), alpha=0.25,

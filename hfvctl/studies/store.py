@@ -81,8 +81,21 @@ class Store:
     def __init__(self, path: str | os.PathLike[str]) -> None:
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
+        existed = self.path.is_file() and self.path.stat().st_size > 0
+        try:
+            self._open(existed)
+        except sqlite3.DatabaseError as exc:  # before any work: the file is left as it is
+            self.con.close()
+            raise ValueError(f"{self.path}: not a readable hfvctl store ({exc}); it is left "
+                             "as it is: move it away, or give another --out") from None
+
+    def _open(self, existed: bool) -> None:
         # autocommit mode: every transaction is an explicit BEGIN ... COMMIT below
         self.con = sqlite3.connect(self.path, isolation_level=None)
+        if existed:  # a damaged page would otherwise surface mid-study, after runs were made
+            verdict = self.con.execute("PRAGMA quick_check").fetchone()[0]
+            if verdict != "ok":
+                raise sqlite3.DatabaseError(verdict)
         self.con.execute("PRAGMA journal_mode=WAL")
         self.con.execute("PRAGMA synchronous=NORMAL")
         # 1 MB of page cache while a campaign writes: the cache fills as the file grows
