@@ -124,3 +124,34 @@ def test_an_out_that_cannot_be_a_directory_is_refused_before_any_run(tmp_path, w
     line = _one_line(run_cli([*_CAMPAIGN, "--out", out]))
     assert "is a file, not a directory" in line and str(blocker) in line
     assert blocker.read_text() == "mine\n"
+
+
+def test_a_second_writer_is_refused_naming_the_first_and_a_killed_one_leaves_no_lock(tmp_path):
+    import os
+    import signal
+    import subprocess
+    import time
+
+    from clirun import CLI
+
+    out = tmp_path / "c"
+    # 40 runs of 200 s, ≈ 6 s: the first is still writing when the second tries
+    args = ["campaign", "--n", "40", "--t-final", "200", "--workers", "1", "--controllers",
+            "aatc", "--no-figures", "--out", str(out)]
+    first = subprocess.Popen(CLI + args, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    lock = out / "store.sqlite.lock"
+    deadline = time.monotonic() + 60
+    while not (lock.exists() and lock.read_text().startswith("process")):
+        assert time.monotonic() < deadline and first.poll() is None
+        time.sleep(0.05)
+    try:
+        line = _one_line(run_cli(args))
+        assert f"is being written by process {first.pid}" in line and "campaign" in line
+    finally:
+        first.send_signal(signal.SIGKILL)
+        first.wait(timeout=30)
+    # the OS dropped the lock with the process: the same command resumes and finishes
+    again = run_cli(args)
+    assert again.returncode == 0, again.stderr
+    assert "40/40" in again.stdout or "40/40" in again.stderr
+    assert os.path.exists(out / "summary.json")

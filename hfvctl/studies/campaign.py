@@ -418,6 +418,15 @@ def _none_to_nan(v):
 _STORE_FILE = "store.sqlite"
 
 
+def spec_difference(a, b) -> str:
+    """The first field where the specs ``a`` and ``b`` differ, as ``field = A (not B)``."""
+    da, db = a.to_dict(), b.to_dict()
+    for key in list(da) + [k for k in db if k not in da]:
+        if da.get(key) != db.get(key):
+            return f"{key} = {da.get(key)!r} (not {db.get(key)!r})"
+    return "the same fields, other values"
+
+
 class CampaignStore:
     """A campaign directory: ``store.sqlite`` (:class:`hfvctl.studies.store.Store`, study
     ``"campaign"``), ``campaign.toml`` (a readable copy of the spec), then the tables.
@@ -459,19 +468,25 @@ class CampaignStore:
         toml_path = self.dir / "campaign.toml"
         legacy = self.dir / "records"
         db = self.dir / _STORE_FILE
+        in_file = (CampaignSpec.from_toml(read_text(toml_path, "campaign file"), str(toml_path))
+                   if toml_path.exists() else None)
+        store, old = None, in_file
         if db.exists():
             store = Store(db)
             have = store.study_spec(STUDY)
             old = CampaignSpec.from_toml(have[1], str(db)) if have else None
-        else:
-            store = None
-            old = (CampaignSpec.from_toml(read_text(toml_path, "campaign file"), str(toml_path))
-                   if toml_path.exists() else None)
+            if old is not None and in_file is not None and in_file != old:
+                # the data was made with the store's spec: a file that says otherwise lies
+                store.close()
+                raise ValueError(f"{toml_path} was edited after this campaign began: "
+                                 f"{spec_difference(in_file, old)} in the file, as against "
+                                 f"the store {db}; restore it, or use another --out")
         if old is not None and old != spec:
             if store is not None:
                 store.close()
-            raise ValueError(f"{self.dir} holds a different campaign ({toml_path}); use another "
-                             "--out or remove it")
+            raise ValueError(f"{self.dir} holds a different campaign ({toml_path}): "
+                             f"{spec_difference(spec, old)} asked for, as against the one "
+                             "there; use another --out or remove it")
         if store is None:
             store = Store(db)
         store.open_study(STUDY, "campaign", spec.to_toml(), spec.columns(), __version__)

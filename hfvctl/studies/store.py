@@ -46,6 +46,7 @@ from __future__ import annotations
 import math
 import os
 import sqlite3
+import sys
 from collections.abc import Iterable, Iterator, Mapping, Sequence
 from pathlib import Path
 
@@ -72,6 +73,10 @@ def _encode(v):
     if hasattr(v, "item"):  # numpy scalars
         return _encode(v.item())
     return v
+
+
+#: Stores this process writes: resolved path -> [lock file descriptor, open count].
+_WRITERS: dict[str, list] = {}
 
 
 class Store:
@@ -131,8 +136,53 @@ class Store:
         return _Tx()
 
     def close(self) -> None:
-        """Close the connection (the WAL is checkpointed into the file)."""
+        """Close the connection (the WAL is checkpointed into the file) and release the
+        writer's lock."""
         self.con.close()
+        self._unlock()
+
+    def _lock_for_writing(self) -> None:
+        """Hold ``STORE.lock`` (an OS lock, ``flock``) while this process writes a study.
+
+        The OS drops it when the process ends, however it ends (a SIGKILLed campaign is
+        resumed as before); a second writer is refused, naming the first. Opened again in
+        the same process, the lock is shared.
+        """
+        if getattr(self, "_locked", None) is not None:
+            return
+        try:
+            import fcntl
+        except ImportError:  # pragma: no cover - not POSIX: no lock
+            return
+        key = str(self.path.resolve())
+        if key in _WRITERS:
+            _WRITERS[key][1] += 1
+            self._locked = key
+            return
+        lock = self.path.with_name(self.path.name + ".lock")
+        fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o666)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = os.pread(fd, 512, 0).decode(errors="replace").strip() or "another process"
+            os.close(fd)
+            raise ValueError(f"{self.path} is being written by {holder}; wait for it to "
+                             "finish (or stop it), or use another --out") from None
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"process {os.getpid()} ({' '.join(sys.argv)[:300]})".encode(), 0)
+        _WRITERS[key] = [fd, 1]
+        self._locked = key
+
+    def _unlock(self) -> None:
+        key = getattr(self, "_locked", None)
+        if key is None:
+            return
+        self._locked = None
+        held = _WRITERS[key]
+        held[1] -= 1
+        if held[1] == 0:
+            del _WRITERS[key]
+            os.close(held[0])  # the file stays: unlinking it would race the next writer
 
     def __enter__(self) -> Store:
         return self
@@ -165,6 +215,7 @@ class Store:
         bad = {c: t for c, t in columns.items() if t not in COLUMN_TYPES}
         if bad:
             raise ValueError(f"column types must be among {COLUMN_TYPES}, got {bad}")
+        self._lock_for_writing()
         with self._transaction():
             self.con.execute("INSERT OR IGNORE INTO studies VALUES (?, ?, ?, ?)",
                              (study, kind, spec, version))
