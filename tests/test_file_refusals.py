@@ -155,3 +155,21 @@ def test_a_second_writer_is_refused_naming_the_first_and_a_killed_one_leaves_no_
     assert again.returncode == 0, again.stderr
     assert "40/40" in again.stdout or "40/40" in again.stderr
     assert os.path.exists(out / "summary.json")
+
+
+@pytest.mark.parametrize("command", [_CAMPAIGN, ["worstcase", "--require", "envelope",
+                                                 "--budget", "2", "--t-final", "0.5"]])
+def test_a_scheduler_nobody_answers_at_is_refused_at_once_and_nothing_is_written(tmp_path,
+                                                                                command):
+    import socket
+    import time
+
+    with socket.socket() as s:   # a loopback port that was free a moment ago: nothing listens
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    out = tmp_path / "c"
+    t0 = time.monotonic()
+    line = _one_line(run_cli([*[a for a in command if a not in ("--workers", "1")],
+                              "--scheduler", f"127.0.0.1:{port}", "--out", out]))
+    assert time.monotonic() - t0 < 5
+    assert f"no scheduler answers at 127.0.0.1:{port}" in line and not out.exists()

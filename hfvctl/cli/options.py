@@ -176,6 +176,8 @@ def workers_of(args) -> int:
         from hfvctl.studies.campaign import _require_dask
 
         _require_dask()
+        if args.scheduler != "local":
+            check_scheduler(args.scheduler)
     return args.workers or max(1, min(2, os.cpu_count() or 1))
 
 
@@ -203,6 +205,39 @@ def _csv_text(result) -> str:
 
 def _stem(scenario) -> str:
     return f"{scenario.case}_{scenario.controller_name.replace(':', '.')}"
+
+
+#: Seconds a scheduler has to accept a connection before the command is refused.
+SCHEDULER_TIMEOUT = 3.0
+
+
+def check_scheduler(scheduler: str, timeout: float = SCHEDULER_TIMEOUT) -> None:
+    """Refuse a Dask scheduler nobody answers at, before any work (and any file) is made:
+    one TCP connection to its address (a scheduler file's ``address``), ``timeout`` s."""
+    import socket
+    from urllib.parse import urlsplit
+
+    address = scheduler
+    if os.path.isfile(scheduler):
+        try:
+            address = json.loads(Path(scheduler).read_text())["address"]
+        except (ValueError, KeyError, OSError) as exc:
+            raise ValueError(f"--scheduler {scheduler!r}: not a Dask scheduler file ({exc})") \
+                from None
+    parts = urlsplit(address if "://" in address else f"tcp://{address}")
+    try:
+        host, port = parts.hostname, parts.port
+    except ValueError:
+        host = port = None
+    if not host or not port:
+        raise ValueError(f"--scheduler {scheduler!r}: expected HOST:PORT, tcp://HOST:PORT, "
+                         "a scheduler file or 'local'")
+    try:
+        socket.create_connection((host, port), timeout=timeout).close()
+    except OSError as exc:
+        raise ValueError(f"--scheduler {scheduler!r}: no scheduler answers at {host}:{port} "
+                         f"within {timeout:g} s ({exc.strerror or exc}); nothing was run or "
+                         "written") from None
 
 
 def check_out(out) -> None:

@@ -581,6 +581,10 @@ def _local_cluster(workers: int):
                              threads_per_worker=1, silence_logs=logging.CRITICAL)
 
 
+#: Seconds the Dask client waits for the scheduler's handshake.
+CONNECT_TIMEOUT = 5
+
+
 def _dask_client(scheduler: str, workers: int):
     from distributed import Client
 
@@ -599,10 +603,11 @@ def _dask_client(scheduler: str, workers: int):
             return Client(cluster), cluster
         finally:
             signal.pthread_sigmask(signal.SIG_SETMASK, previous)
+    # a scheduler that accepts but never answers is given up after CONNECT_TIMEOUT
     if os.path.isfile(scheduler):  # a scheduler file (dask scheduler --scheduler-file)
-        return Client(scheduler_file=scheduler), None
+        return Client(scheduler_file=scheduler, timeout=CONNECT_TIMEOUT), None
     # TLS and other security settings come from Dask's own configuration
-    return Client(scheduler), None
+    return Client(scheduler, timeout=CONNECT_TIMEOUT), None
 
 
 def _chunks(tasks: Iterable, size: int) -> Iterator[list]:
