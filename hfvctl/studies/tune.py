@@ -404,6 +404,18 @@ class TuneSpec:
     geometric centre of a log range)."""
 
     def __post_init__(self) -> None:
+        self._check_tunables()
+        if isinstance(self.requirements, str):
+            object.__setattr__(self, "requirements", (self.requirements,))
+        if not self.requirements:
+            raise ValueError("a tune needs at least one hard requirement (e.g. 'envelope')")
+        if isinstance(self.dispersion, str):
+            object.__setattr__(self, "dispersion", parse_dispersion(self.dispersion))
+        self._check_search()
+        self._check_start()
+
+    def _check_tunables(self) -> None:
+        """Counts, the tunables, and whether they fit the controller."""
         for name, low in (("models", 0), ("seed", 0), ("budget", 1)):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < low:
@@ -434,12 +446,9 @@ class TuneSpec:
                              "--controller MODULE:FUNCTION)")
         object.__setattr__(self, "controller_kwargs",
                            check_controller_kwargs(self.controller_kwargs, self.controller))
-        if isinstance(self.requirements, str):
-            object.__setattr__(self, "requirements", (self.requirements,))
-        if not self.requirements:
-            raise ValueError("a tune needs at least one hard requirement (e.g. 'envelope')")
-        if isinstance(self.dispersion, str):
-            object.__setattr__(self, "dispersion", parse_dispersion(self.dispersion))
+
+    def _check_search(self) -> None:
+        """The optimiser's settings, the margin requirement and the worst samples."""
         if not (isinstance(self.sigma0, (int, float)) and 0.0 < self.sigma0 <= 1.0):
             raise ValueError(f"sigma0 must be in (0, 1], got {self.sigma0!r}")
         if self.optimiser not in OPTIMISERS:
@@ -465,9 +474,13 @@ class TuneSpec:
                 raise ValueError(f"a worst sample needs {n_disp} finite variates (one per "
                                  f"dispersion), got {len(z)}")
         object.__setattr__(self, "worst", worst)
+
+    def _check_start(self) -> None:
+        """Where the tune starts, and what the campaign, the factory and the objective
+        make of the spec (their errors now, before anything runs)."""
         self.base_preset  # noqa: B018 - the preset exists
         base = self.base
-        for t in tun:
+        for t in self.tunables:
             v = t.get(base)
             if not isinstance(v, float) or not math.isfinite(v):
                 raise ValueError(f"tunable {t.field}: the start value "

@@ -98,10 +98,8 @@ def _factory_kwargs(args, controllers) -> dict | None:
     return {own[0]: kwargs}
 
 
-def cmd_campaign(args) -> int:
-    from hfvctl.studies.campaign import run_campaign, summary_table
-    from hfvctl.studies.dispersions import parse_dispersion, spec_at_level
-
+def _refuse_flags(args) -> None:
+    """What a campaign does not take, refused before anything runs."""
     if args.n < 1:
         raise ValueError(f"--n must be >= 1, got {args.n}")
     if args.params:
@@ -110,11 +108,14 @@ def cmd_campaign(args) -> int:
     if args.backend not in ("compiled", "fast"):
         raise ValueError("campaign runs on the compiled backend; --backend interconnect is "
                          "not supported here")
-    from hfvctl.cli.options import workers_of
-
-    workers = workers_of(args)
     if args.batch is not None and args.batch < 1:
         raise ValueError(f"--batch must be >= 1, got {args.batch}")
+
+
+def _specs(args) -> dict:
+    """``{name: CampaignSpec}``: one campaign, or one per ``--sweep`` level (``L10``, ...)."""
+    from hfvctl.studies.dispersions import parse_dispersion, spec_at_level
+
     if args.sweep:
         try:
             levels = [_finite_float(v.strip().rstrip("%")) for v in args.sweep.split(",")]
@@ -122,9 +123,31 @@ def cmd_campaign(args) -> int:
             raise ValueError(f"--sweep {args.sweep!r}: {exc}") from None
         if any(v < 0 for v in levels):
             raise ValueError(f"--sweep levels must be >= 0 (percent), got {args.sweep!r}")
-        specs = {f"L{v:g}": _campaign_spec(args, spec_at_level(v / 100.0)) for v in levels}
-    else:
-        specs = {"": _campaign_spec(args, parse_dispersion(args.dispersion))}
+        return {f"L{v:g}": _campaign_spec(args, spec_at_level(v / 100.0)) for v in levels}
+    return {"": _campaign_spec(args, parse_dispersion(args.dispersion))}
+
+
+def _figure(out: Path, spec) -> None:
+    """``campaign.png`` from the bounded subset of runs that keep histories."""
+    from hfvctl.studies.campaign import HISTORY_RUNS, CampaignStore
+    from hfvctl.studies.figures import figure_campaign, save_figure
+
+    store = CampaignStore(out)
+    try:
+        records = store.load()
+    finally:
+        store.close()
+    save_figure(figure_campaign([r["row"] for r in records], records, n_samples=spec.n,
+                                shown=min(spec.n, HISTORY_RUNS)), out / "campaign.png")
+
+
+def cmd_campaign(args) -> int:
+    from hfvctl.cli.options import workers_of
+    from hfvctl.studies.campaign import run_campaign, summary_table
+
+    _refuse_flags(args)
+    workers = workers_of(args)
+    specs = _specs(args)
     out = Path(args.out)
     summaries = {}
     for name, spec in specs.items():
@@ -143,18 +166,7 @@ def cmd_campaign(args) -> int:
             return EXIT_INTERRUPTED
         progress.close()
         if not args.no_figures:
-            from hfvctl.studies.campaign import HISTORY_RUNS, CampaignStore
-            from hfvctl.studies.figures import figure_campaign, save_figure
-
-            # the figure reads the bounded subset of runs that keep histories
-            store = CampaignStore(out / name)
-            try:
-                records = store.load()
-            finally:
-                store.close()
-            save_figure(figure_campaign([r["row"] for r in records], records,
-                                        n_samples=spec.n, shown=min(spec.n, HISTORY_RUNS)),
-                        out / name / "campaign.png")
+            _figure(out / name, spec)
         table = summary_table(summaries[name])
         from hfvctl._io import atomic_write_text
 

@@ -108,23 +108,91 @@ class _Progress:
         print(f"  tune: {done}/{budget} candidates; best so far: {what}", flush=True)
 
 
-def cmd_tune(args) -> int:
-    import csv
-    import io
-    import json
-
+def _tuned_files(spec, res, out: Path, s: dict) -> list[Path]:
+    """The tuned design as a file (a preset, or a scenario naming your factory), its linear
+    margins in ``s`` (``stability``, ``stability_command``)."""
     from hfvctl._io import atomic_write_text
     from hfvctl.blocks.controllers import preset_to_toml
-    from hfvctl.cli.options import EXIT_INTERRUPTED, _preset, _write_json
     from hfvctl.loop.stability import closed_loop_report, stability_report
     from hfvctl.sim.scenario_file import save_scenario
-    from hfvctl.studies.tune import (
-        FactoryDesign,
-        before_after_table,
-        nominal_scenario,
-        summary,
-        tune,
-    )
+    from hfvctl.studies.tune import FactoryDesign, nominal_scenario
+
+    if isinstance(res.best, FactoryDesign):
+        # the values travel as data, the factory by name (simulate --scenario asks for it)
+        scenario_path = out / "tuned_scenario.toml"
+        save_scenario(nominal_scenario(spec, res.best), scenario_path)
+        s["rerun_command"] = (f"hfvctl simulate --scenario {scenario_path} --controller "
+                              f"{spec.controller}")
+        from hfvctl import _toml
+        from hfvctl.loop.closedloop import ClosedLoopSpec
+
+        try:
+            s["stability"] = closed_loop_report(ClosedLoopSpec(
+                controller=spec.controller, controller_kwargs=res.best.kwargs))
+        except ValueError as exc:  # not at rest at trim: say so, do not fail
+            s["stability"] = {"error": str(exc)}
+        s["stability_command"] = " ".join(
+            [f"hfvctl stability --controller {spec.controller}"]
+            + [shlex.quote(f"--controller-kwarg={k}={_toml._value(v)}")
+               for k, v in res.best.kwargs.items()])
+        return [scenario_path]
+    preset_path = out / "tuned_preset.toml"
+    atomic_write_text(preset_path, preset_to_toml(res.best))
+    try:
+        s["stability"] = stability_report(res.best)
+    except ValueError as exc:  # no trim for the linearisation: say so, do not fail
+        s["stability"] = {"error": str(exc)}
+    s["stability_command"] = f"hfvctl stability --preset {preset_path}"
+    return [preset_path]
+
+
+def _tables(res, out: Path) -> tuple[list[Path], str]:
+    """``evaluations.csv`` and ``table.txt`` (the before / after table, also returned)."""
+    import csv
+    import io
+
+    from hfvctl._io import atomic_write_text
+    from hfvctl.studies.tune import before_after_table
+
+    buf = io.StringIO()
+    history = res.history()
+    w = csv.DictWriter(buf, fieldnames=list(history[0]), lineterminator="\n")
+    w.writeheader()
+    w.writerows(history)
+    atomic_write_text(out / "evaluations.csv", buf.getvalue())
+    table = before_after_table(res)
+    atomic_write_text(out / "table.txt", table + "\n")
+    return [out / "evaluations.csv", out / "table.txt"], table
+
+
+def _report(res, s: dict, table: str) -> None:
+    import json
+
+    best = res.scores[res.best_index]
+    print(f"tuned: candidate {res.best_index} of {len(res.designs)} "
+          f"({'feasible' if best.feasible else 'NOT feasible'}: {best.n_meeting}/{best.n} "
+          f"models meet every hard requirement; objective {best.objective:.4g})")
+    print("  " + json.dumps({k: round(v, 6) for k, v in res.values().items()}))
+    print(table)
+    st = s["stability"]
+    if "rerun_command" in s:
+        print(f"the tuned controller on the nominal model: {s['rerun_command']}")
+    if "error" in st:
+        print(f"no linear margins: {st['error']}")
+    elif "unstable" in st:  # a factory's loop (hfvctl stability --controller)
+        disks = ", ".join(f"{k} {m['disk_margin']:.2f}" for k, m in st["margins"].items())
+        print(f"closed loop at trim: {'UNSTABLE' if st['unstable'] else 'no unstable pole'}"
+              f"{'; disk margins ' + disks if disks else ''} ({s['stability_command']})")
+    else:
+        full = st["with_integrals_and_servo"]
+        disks = ", ".join(f"{k} {m['disk_margin']:.2f}" for k, m in st["margins"].items())
+        print(f"linear part at trim: {'stable' if full['stable'] else 'UNSTABLE'}; disk "
+              f"margins {disks} ({s['stability_command']})")
+
+
+def cmd_tune(args) -> int:
+    from hfvctl.cli.options import EXIT_INTERRUPTED, _preset, _write_json
+    from hfvctl.studies.tune import summary, tune
 
     for flag, v, low in (("--budget", args.budget, 1), ("--models", args.models, 0),
                          ("--validate", args.validate, 0)):
@@ -146,71 +214,16 @@ def cmd_tune(args) -> int:
         print(f"interrupted: the model runs so far are kept in {out}; run the same command "
               "again to resume", file=sys.stderr)
         return EXIT_INTERRUPTED
-    written = []
     s = summary(res)
-    if isinstance(res.best, FactoryDesign):
-        # the values travel as data, the factory by name (simulate --scenario asks for it)
-        scenario_path = out / "tuned_scenario.toml"
-        save_scenario(nominal_scenario(spec, res.best), scenario_path)
-        written.append(scenario_path)
-        s["rerun_command"] = (f"hfvctl simulate --scenario {scenario_path} --controller "
-                              f"{spec.controller}")
-        from hfvctl import _toml
-        from hfvctl.loop.closedloop import ClosedLoopSpec
-
-        try:
-            s["stability"] = closed_loop_report(ClosedLoopSpec(
-                controller=spec.controller, controller_kwargs=res.best.kwargs))
-        except ValueError as exc:  # not at rest at trim: say so, do not fail
-            s["stability"] = {"error": str(exc)}
-        s["stability_command"] = " ".join(
-            [f"hfvctl stability --controller {spec.controller}"]
-            + [shlex.quote(f"--controller-kwarg={k}={_toml._value(v)}")
-               for k, v in res.best.kwargs.items()])
-    else:
-        preset_path = out / "tuned_preset.toml"
-        atomic_write_text(preset_path, preset_to_toml(res.best))
-        written.append(preset_path)
-        try:
-            s["stability"] = stability_report(res.best)
-        except ValueError as exc:  # no trim for the linearisation: say so, do not fail
-            s["stability"] = {"error": str(exc)}
-        s["stability_command"] = f"hfvctl stability --preset {preset_path}"
+    written = _tuned_files(spec, res, out, s)
     written.append(_write_json(out / "tune.json", s))
-    buf = io.StringIO()
-    history = res.history()
-    w = csv.DictWriter(buf, fieldnames=list(history[0]), lineterminator="\n")
-    w.writeheader()
-    w.writerows(history)
-    atomic_write_text(out / "evaluations.csv", buf.getvalue())
-    written.append(out / "evaluations.csv")
-    table = before_after_table(res)
-    atomic_write_text(out / "table.txt", table + "\n")
-    written.append(out / "table.txt")
+    tables, table = _tables(res, out)
+    written += tables
     if not args.no_figures:
         from hfvctl.studies.figures import figure_tune, save_figure
 
         written.append(save_figure(figure_tune(res), out / "convergence.png"))
-    best = res.scores[res.best_index]
-    print(f"tuned: candidate {res.best_index} of {len(res.designs)} "
-          f"({'feasible' if best.feasible else 'NOT feasible'}: {best.n_meeting}/{best.n} "
-          f"models meet every hard requirement; objective {best.objective:.4g})")
-    print("  " + json.dumps({k: round(v, 6) for k, v in res.values().items()}))
-    print(table)
-    st = s["stability"]
-    if "rerun_command" in s:
-        print(f"the tuned controller on the nominal model: {s['rerun_command']}")
-    if "error" in st:
-        print(f"no linear margins: {st['error']}")
-    elif "unstable" in st:  # a factory's loop (hfvctl stability --controller)
-        disks = ", ".join(f"{k} {m['disk_margin']:.2f}" for k, m in st["margins"].items())
-        print(f"closed loop at trim: {'UNSTABLE' if st['unstable'] else 'no unstable pole'}"
-              f"{'; disk margins ' + disks if disks else ''} ({s['stability_command']})")
-    else:
-        full = st["with_integrals_and_servo"]
-        disks = ", ".join(f"{k} {m['disk_margin']:.2f}" for k, m in st["margins"].items())
-        print(f"linear part at trim: {'stable' if full['stable'] else 'UNSTABLE'}; disk "
-              f"margins {disks} ({s['stability_command']})")
+    _report(res, s, table)
     for p in written:
         print(f"wrote {p}")
     return 0
