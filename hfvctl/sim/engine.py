@@ -27,7 +27,13 @@ from dataclasses import dataclass, field
 import control as ct
 import numpy as np
 
-from hfvctl.sim.integrate import CompiledProblem, Integration, SolverSettings, integrate
+from hfvctl.sim.integrate import (
+    CompiledProblem,
+    Integration,
+    SolverSettings,
+    integrate,
+    interpolate_inputs,
+)
 from hfvctl.sim.tracing import (
     COMPARE_TOL,
     TracedSystem,
@@ -192,7 +198,7 @@ def compiled_run(sys: ct.InputOutputSystem, T: np.ndarray, U: np.ndarray, x0: np
         ``None`` (after one :class:`UntraceableWarning`) when the system does not trace or
         its trace disagrees with python-control: the caller then runs python-control's path.
     """
-    U = np.asarray(U, dtype=float)
+    T, U = np.asarray(T, dtype=float), np.asarray(U, dtype=float)
     try:
         traced = trace(sys, params=params)
         p = traced.parameter_values(sys, params)
@@ -200,7 +206,7 @@ def compiled_run(sys: ct.InputOutputSystem, T: np.ndarray, U: np.ndarray, x0: np
         _fallback(sys, str(exc), stacklevel + 1)
         return None
     started = time.perf_counter()
-    first = nearby_points(float(t_eval[0]), x0, _inputs_at(T, U, float(t_eval[0])))
+    first = nearby_points(float(t_eval[0]), x0, interpolate_inputs(T, U, float(t_eval[0])))
     err = compare(traced, sys, first, params, p)
     check_s = time.perf_counter() - started
     if not err <= COMPARE_TOL:
@@ -208,14 +214,14 @@ def compiled_run(sys: ct.InputOutputSystem, T: np.ndarray, U: np.ndarray, x0: np
                   stacklevel + 1)
         return None
     indices, bounds = envelope if envelope is not None else (None, None)
-    problem = CompiledProblem(traced, p, np.asarray(T, dtype=float), U, indices, bounds, jit)
+    problem = CompiledProblem(traced, p, T, U, indices, bounds, jit)
     integ = integrate(problem, x0, t_eval, settings, atol=atol, progress=progress)
     started = time.perf_counter()
     y = traced_outputs(problem, integ.t, integ.x)
     outputs_s = time.perf_counter() - started
     started = time.perf_counter()
     samples = _check_samples(integ.t.size) if integ.t.size else np.zeros(0, int)
-    points = [(float(integ.t[k]), integ.x[:, k], _inputs_at(T, U, float(integ.t[k])))
+    points = [(float(integ.t[k]), integ.x[:, k], interpolate_inputs(T, U, float(integ.t[k])))
               for k in samples if np.all(np.isfinite(integ.x[:, k]))]
     err_run = compare(traced, sys, points, params, p)
     if not err_run <= COMPARE_TOL:
@@ -227,9 +233,3 @@ def compiled_run(sys: ct.InputOutputSystem, T: np.ndarray, U: np.ndarray, x0: np
     stats = {**integ.stats, "trace_check": max(err, err_run), "checked_samples": len(points),
              "check_s": check_s, "outputs_s": outputs_s}
     return EngineRun(integ, y, traced, stats)
-
-
-def _inputs_at(T: np.ndarray, U: np.ndarray, t: float) -> np.ndarray:
-    from hfvctl.sim.integrate import interpolate_inputs
-
-    return interpolate_inputs(np.asarray(T, dtype=float), U, t) if T.size > 1 else U[:, 0]

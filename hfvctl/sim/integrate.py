@@ -430,10 +430,16 @@ def _integrate_scipy(problem, x0, t_eval, settings, method, atol, progress) -> I
 # --------------------------------------------------------------------------- compiled loops
 
 
-def interpolate_inputs(T: np.ndarray, U: np.ndarray, t: float) -> np.ndarray:
-    """Inputs ``U`` (columns on the grid ``T``) at ``t``, linear exactly as
-    :func:`control.input_output_response` interpolates."""
-    k = min(max(int(np.searchsorted(T, t)), 1), T.size - 1)
+def interpolate_inputs(T: np.ndarray, U: np.ndarray, t) -> np.ndarray:
+    """Inputs ``U`` (columns on the grid ``T``) at the time ``t`` (or, as columns, at an array
+    of times), linear exactly as :func:`control.input_output_response` interpolates and
+    extrapolates."""
+    if T.size == 1:
+        return U[:, 0] if np.ndim(t) == 0 else np.repeat(U[:, :1], np.size(t), axis=1)
+    if np.ndim(t) == 0:  # a right-hand side's call: the scalar path stays cheap
+        k = min(max(int(np.searchsorted(T, t)), 1), T.size - 1)
+    else:
+        k = np.clip(np.searchsorted(T, t), 1, T.size - 1)
     w = (t - T[k - 1]) / (T[k] - T[k - 1])
     return U[:, k - 1] * (1.0 - w) + U[:, k] * w
 

@@ -34,7 +34,7 @@ from control.config import _process_kwargs, _process_param
 from control.nlsys import _process_vector_argument
 from control.timeresp import TimeResponseData, TimeResponseList, _check_convert_array
 
-from hfvctl.sim.integrate import METHODS, SCIPY_METHODS, SolverSettings
+from hfvctl.sim.integrate import METHODS, SCIPY_METHODS, SolverSettings, interpolate_inputs
 from hfvctl.sim.tracing import UntraceableWarning
 
 __all__ = ["input_output_response", "DEFAULT_RTOL", "DEFAULT_ATOL", "DEFAULT_METHOD"]
@@ -135,15 +135,12 @@ def input_output_response(sys, timepts=None, inputs=0., initial_state=0., params
 
     def python_control(why: str):
         _warn(f"{why}: python-control's input_output_response ran it", 3)
-        resp = ct.input_output_response(sys, **_reference_args(reference, rtol, atol))
-        resp.solver_stats = {"engine": "python-control"}
-        return resp
+        return _python_controls(sys, reference, rtol, atol)
 
     if sys.isdtime(strict=True):
         return python_control(f"{sys.name!r} is a discrete-time system")
-    if isinstance(t_eval, str) or t_eval is None:
-        if t_eval is None:
-            return python_control("evaluation_times=None asks for the solver's own steps")
+    if t_eval is None:
+        return python_control("evaluation_times=None asks for the solver's own steps")
     only = _ONLY_PYTHON_CONTROL & set(ivp)
     if only:
         return python_control(f"solve_ivp_kwargs {sorted(only)} need solve_ivp")
@@ -170,10 +167,8 @@ def input_output_response(sys, timepts=None, inputs=0., initial_state=0., params
         grid = np.array([start, start + max(float(T[-1]) - start, 1e-12)])
     run = compiled_run(sys, T, U, X0, grid, settings, params=params, atol=a_tol, jit=jit,
                        stacklevel=2)
-    if run is None:
-        resp = ct.input_output_response(sys, **_reference_args(reference, rtol, atol))
-        resp.solver_stats = {"engine": "python-control"}
-        return resp
+    if run is None:  # the engine has said why, in one warning
+        return _python_controls(sys, reference, rtol, atol)
     integ = run.integration
     keep = slice(grid.size - t_eval.size, None)
     t, x, y = integ.t[keep], integ.x[:, keep], run.outputs[:, keep]
@@ -181,9 +176,7 @@ def input_output_response(sys, timepts=None, inputs=0., initial_state=0., params
     message = None if success else f"integration failed: {integ.message}"
     if not success and not ignore_errors:
         raise RuntimeError(message)
-    u = np.array([np.interp(t, T, row) for row in U]).reshape(U.shape[0], t.size) \
-        if T.size > 1 else np.repeat(U, t.size, axis=1)
-    u = _extrapolated(T, U, t, u)
+    u = interpolate_inputs(T, U, t)
     resp = TimeResponseData(
         t, y, x, u, params=params, issiso=sys.issiso(),
         output_labels=sys.output_labels, input_labels=sys.input_labels,
@@ -192,6 +185,13 @@ def input_output_response(sys, timepts=None, inputs=0., initial_state=0., params
         transpose=transpose, return_x=return_x, squeeze=squeeze,
         success=success, message=message)
     resp.solver_stats = run.stats
+    return resp
+
+
+def _python_controls(sys, reference: dict, rtol, atol):
+    """``control.input_output_response`` itself, on the call's own arguments."""
+    resp = ct.input_output_response(sys, **_reference_args(reference, rtol, atol))
+    resp.solver_stats = {"engine": "python-control"}
     return resp
 
 
@@ -272,19 +272,6 @@ def _arguments(sys, T, U, X0, t_eval, ivp):
     return T, U, X0, t_eval
 
 
-def _extrapolated(T, U, t, u):
-    """Inputs beyond the grid as python-control extrapolates them (linear, end segments)."""
-    if T.size < 2:
-        return u
-    out = u.copy()
-    for side, mask in (("lo", t < T[0]), ("hi", t > T[-1])):
-        if np.any(mask):
-            i0, i1 = (0, 1) if side == "lo" else (-2, -1)
-            w = (t[mask] - T[i0]) / (T[i1] - T[i0])
-            out[:, mask] = U[:, [i0]] * (1 - w) + U[:, [i1]] * w
-    return out
-
-
 def _static(sys, T, U, t_eval, params, transpose, return_x, squeeze, python_control):
     """A system without states: its outputs at the samples, as python-control computes them."""
     from hfvctl.sim.tracing import UntraceableBlock, trace
@@ -294,10 +281,7 @@ def _static(sys, T, U, t_eval, params, transpose, return_x, squeeze, python_cont
         p = traced.parameter_values(sys, params)
     except UntraceableBlock as exc:
         return python_control(str(exc))
-    from hfvctl.sim.integrate import interpolate_inputs
-
-    u = np.column_stack([interpolate_inputs(T, U, float(tk)) if T.size > 1 else U[:, 0]
-                         for tk in t_eval]) if t_eval.size else np.zeros((U.shape[0], 0))
+    u = interpolate_inputs(T, U, t_eval)
     y = np.column_stack([traced.output(float(tk), np.zeros(0), u[:, k], p)
                          for k, tk in enumerate(t_eval)])
     return TimeResponseData(

@@ -91,11 +91,6 @@ def casadi_module():
     return ca
 
 
-def _is_symbolic(v) -> bool:
-    ca = casadi_module()
-    return isinstance(v, (ca.SX, ca.MX)) and not v.is_constant()
-
-
 def select(condition, if_true, if_false):
     """``if_true`` where ``condition`` holds, else ``if_false``: a branch that traces.
 
@@ -1213,13 +1208,3 @@ def nearby_points(t: float, x, u, n: int = 2) -> list:
         nudge = 1e-3 * np.sin(k * np.arange(1.0, x.size + 1.0))
         out.append((t, x * (1.0 + nudge) + 0.1 * nudge, u))
     return out
-
-
-def verify(traced: TracedSystem, sys, t: float, x, u, tol: float = COMPARE_TOL,
-           params: dict | None = None) -> float:
-    """:func:`compare` at and near ``(t, x, u)``; raises :class:`UntraceableBlock` past ``tol``."""
-    err = compare(traced, sys, nearby_points(t, x, u), params)
-    if not err <= tol:
-        raise UntraceableBlock(sys.name, f"the traced function differs from the system's own "
-                               f"dynamics by {err:.2g} (relative) near the initial state")
-    return err
