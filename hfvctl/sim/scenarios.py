@@ -450,13 +450,14 @@ def _loop(spec: ClosedLoopSpec) -> tuple[ct.InterconnectedSystem, dict | None]:
 
     blocks, wiring = spec.blocks()
     keys = tuple(structure_key(b) for b in blocks)
-    if None in keys:
-        return ct.interconnect(blocks, name="closed_loop", **wiring), None
-    key = (keys, repr(sorted(wiring.items())))
+    key = None if None in keys else (keys, repr(sorted(wiring.items())))
     if key not in _LOOPS:
+        loop = ct.interconnect(blocks, name="closed_loop", **wiring)  # what spec.build() does
+        if key is None:
+            return loop, None
         if len(_LOOPS) > 32:
             _LOOPS.pop(next(iter(_LOOPS)))
-        _LOOPS[key] = ct.interconnect(blocks, name="closed_loop", **wiring)
+        _LOOPS[key] = loop
     params: dict = {}
     for b in blocks:  # interconnect's own merge
         params = params | b.params
