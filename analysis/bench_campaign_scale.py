@@ -110,7 +110,8 @@ def first_line(args) -> dict:
 
 
 def scale(args) -> dict:
-    from hfvctl.studies.campaign import CampaignSpec, CampaignStore, auto_batch
+    from hfvctl.studies.campaign import CampaignSpec, CampaignStore
+    from hfvctl.studies.executor import auto_batch
 
     out = Path(args.out or tempfile.mkdtemp(prefix="hfvctl-scale-"))
     argv = CLI + ["campaign", "--n", str(args.n), "--controllers", "aatc", "--t-final",
@@ -310,7 +311,7 @@ def _fake_record(spec, task):
 def overhead(args) -> dict:
     """Tasks per second the client + scheduler sustain with tasks that do no work (a
     LocalCluster of 2 workers on this machine): the ceiling of a campaign's run rate."""
-    from hfvctl.studies.campaign import execute
+    from hfvctl.studies.executor import execute
 
     report = {}
     for batch in (1, 10):
@@ -423,7 +424,8 @@ def _cache_rates(rows: int = 40000, repeats: int = 3) -> dict:
     1 MB or 8 MB, alternating (medians)."""
     import statistics
 
-    from hfvctl.studies.campaign import COMMIT_EVERY, CampaignSpec
+    from hfvctl.studies.campaign import CampaignSpec
+    from hfvctl.studies.engine import COMMIT_EVERY
     from hfvctl.studies.store import Store
 
     spec = CampaignSpec(n=rows, controllers=("aatc",), t_final=0.5)

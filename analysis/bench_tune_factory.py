@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from hfvctl._io import atomic_write_text
-from hfvctl.studies.campaign import Executor
+from hfvctl.studies.executor import Executor
 from hfvctl.studies.tune import TuneSpec, parse_tunables, tune
 
 HERE = Path(__file__).parent

@@ -34,9 +34,9 @@ from pathlib import Path
 from hfvctl._io import atomic_write_text
 from hfvctl.blocks.controllers import get_preset, load_preset, preset_to_toml
 from hfvctl.sim.disturbances import load_disturbances
-from hfvctl.studies.campaign import Executor
 from hfvctl.studies.dispersions import spec_at_level
-from hfvctl.studies.store import Store
+from hfvctl.studies.engine import Session
+from hfvctl.studies.executor import Executor
 from hfvctl.studies.tune import (
     TuneSpec,
     before_after_table,
@@ -127,17 +127,14 @@ def main() -> None:
         res = tune(spec, out, executor=ex, validation=args.validation,
                    validation_seed=args.seed + 1, compare=part["compare"], progress=progress)
         extra = {}
-        store = Store(out / "store.sqlite")
-        try:
+        with Session(out, executor=ex) as session:
             for L in part.get("extra_levels", ()):
                 s_L = dataclasses.replace(spec, dispersion=spec_at_level(L))
                 extra[f"{100 * L:g}%"] = {
                     label: dataclasses.asdict(validate(s_L, d, args.validation, args.seed + 1,
-                                                       store, ex, f"validate-L{100 * L:g}-{label}"))
+                                                       session, f"validate-L{100 * L:g}-{label}"))
                     for label, d in [("result", res.best)] +
                     [(c, get_preset(c)) for c in part["compare"]]}
-        finally:
-            store.close()
     s = summary(res)
     s["held_out_other_levels"] = extra
     s["wall_time_s"] = time.perf_counter() - t0

@@ -52,7 +52,7 @@ SEEDS = (0, 1, 2, 3, 4)
 
 
 def main(argv=None) -> int:
-    from hfvctl.studies.campaign import Executor
+    from hfvctl.studies.executor import Executor
     from hfvctl.studies.worstcase import SearchSpec, search
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])

@@ -24,6 +24,9 @@ _LAZY = {
     "UntraceableWarning": "hfvctl.sim.tracing", "lookup_table": "hfvctl.sim.tracing",
     "select": "hfvctl.sim.tracing", "check_traceable": "hfvctl.sim.tracing",
     "CampaignSpec": "hfvctl.studies.campaign", "run_campaign": "hfvctl.studies.campaign",
+    "RunSettings": "hfvctl.studies.settings", "SearchSpec": "hfvctl.studies.worstcase",
+    "TuneSpec": "hfvctl.studies.tune", "GridSpec": "hfvctl.studies.grid",
+    "sweep": "hfvctl.studies.grid",
 }
 
 __all__ = ["__version__", *_LAZY]

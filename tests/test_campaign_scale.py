@@ -25,13 +25,13 @@ from hfvctl.studies.campaign import (
     HISTORY_RUNS,
     CampaignSpec,
     CampaignStore,
-    execute,
     read_rows,
     run_campaign,
     run_record,
     summarize,
     summarize_store,
 )
+from hfvctl.studies.executor import execute
 from hfvctl.studies.store import Store
 
 
@@ -253,7 +253,7 @@ def test_a_batch_submits_that_many_tasks_at_a_time():
 
 
 def test_chunks_ramp_up_so_the_first_result_comes_after_one_task():
-    from hfvctl.studies.campaign import _ramped_chunks
+    from hfvctl.studies.executor import _ramped_chunks
 
     chunks = list(_ramped_chunks(range(20), 8))
     assert [len(c) for c in chunks] == [1, 2, 4, 8, 5]
@@ -272,7 +272,7 @@ def test_chunks_ramp_up_so_the_first_result_comes_after_one_task():
 
 
 def test_automatic_batch_bounds_the_number_of_submissions():
-    from hfvctl.studies.campaign import MAX_SUBMISSIONS, auto_batch
+    from hfvctl.studies.executor import MAX_SUBMISSIONS, auto_batch
 
     for n in (1, 999, MAX_SUBMISSIONS, MAX_SUBMISSIONS + 1, 123_457, 10**8):
         b = auto_batch(n)

@@ -231,7 +231,7 @@ def test_serial_and_two_workers_give_the_same_tune_and_a_rerun_runs_nothing(tmp_
     # a larger budget continues the same sequence in the same store
     more = tune(TuneSpec(**{**_SMALL, "budget": 9}), tmp_path / "a")
     assert more.ran == 3 * spec.n_models and more.designs[:6] == a.designs
-    with pytest.raises(ValueError, match="holds another tune"):
+    with pytest.raises(ValueError, match="holds a different tune"):
         tune(TuneSpec(**{**_SMALL, "seed": 4}), tmp_path / "a")
 
 
@@ -423,7 +423,7 @@ def test_the_disk_margin_requirement_is_robust_s_margins_counted_on_the_nominal(
         assert min(nom["rho_1"], nom["rho_2"]) >= 0 and (nom["rho"] >= 0) == (bound == 0.5)
         assert res.scores[0].n_meeting == sum(r["rho"] >= 0 for r in rows)
     # another bound is another tune
-    with pytest.raises(ValueError, match="holds another tune"):
+    with pytest.raises(ValueError, match="holds a different tune"):
         tune(TuneSpec(**{**_SMALL, "budget": 1, "min_disk_margin": 0.6}), tmp_path / "met")
 
 

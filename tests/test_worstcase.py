@@ -87,7 +87,7 @@ def test_a_rerun_replays_the_store_and_leaves_numpy_alone(tmp_path):
     assert again.ran == 0 and _strip(again.rows) == _strip(first.rows)
     assert np.array_equal(np.random.get_state()[1], before)  # pycma's draws are its own
     other = SearchSpec(**{**_SMALL, "seed": 4})
-    with pytest.raises(ValueError, match="different search"):
+    with pytest.raises(ValueError, match="different worstcase study"):
         search(other, tmp_path / "s")
 
 

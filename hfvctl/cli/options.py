@@ -163,6 +163,15 @@ def _actuator_blocks(args, base=None):
     return blocks or None
 
 
+def executor_options(sp, workers_help: str = "worker processes") -> None:
+    """``--workers`` and ``--scheduler``: where a study runs (:func:`workers_of` reads
+    them)."""
+    sp.add_argument("--workers", type=int, default=None,
+                    help=f"{workers_help} (default min(2, CPUs); 1: serial)")
+    sp.add_argument("--scheduler", metavar="ADDRESS|FILE|local",
+                    help="run on Dask: 'local' starts a scheduler and workers on 127.0.0.1")
+
+
 def workers_of(args) -> int:
     """The worker count of ``--workers`` / ``--scheduler`` (default min(2, CPUs)), checked:
     ``--workers`` sizes a local pool or cluster, not a running scheduler's."""
@@ -173,9 +182,9 @@ def workers_of(args) -> int:
         raise ValueError("--workers sizes a local process pool or local Dask cluster; with "
                          f"--scheduler {args.scheduler} the cluster's own workers run the tasks")
     if args.scheduler is not None:
-        from hfvctl.studies.campaign import _require_dask
+        from hfvctl.studies.executor import require_dask
 
-        _require_dask()
+        require_dask()
         if args.scheduler != "local":
             check_scheduler(args.scheduler)
     return args.workers or max(1, min(2, os.cpu_count() or 1))

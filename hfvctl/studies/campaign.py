@@ -41,45 +41,38 @@ from __future__ import annotations
 import csv
 import io
 import json
-import logging
 import math
 import os
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
-from itertools import islice
 from pathlib import Path
 
 import numpy as np
 
-from hfvctl import __version__, _toml
+from hfvctl import _toml
 from hfvctl._io import atomic_write_text, read_text
 from hfvctl.blocks.actuators import ACTUATOR_CASES
-from hfvctl.blocks.controllers import PRESETS, ControllerParams, preset_from_dict, preset_to_dict
+from hfvctl.blocks.controllers import preset_from_dict
 from hfvctl.loop.closedloop import BUILTIN_CONTROLLERS, check_controller_kwargs
 from hfvctl.model.params import HFVParams
 from hfvctl.sim.disturbances import Disturbances
 from hfvctl.sim.integrate import SolverSettings
 from hfvctl.sim.metrics import compute_metrics, envelope_margin, max_abs_after, window_rms
 from hfvctl.sim.scenarios import Scenario, run
-from hfvctl.studies.dispersions import (
-    DispersionSpec,
-    dump_dispersion,
-    parse_dispersion,
-    sample_generator,
-)
+from hfvctl.studies.dispersions import sample_generator
+from hfvctl.studies.engine import STORE_FILE as _STORE_FILE
+from hfvctl.studies.executor import _chunks, auto_batch
+from hfvctl.studies.settings import RunSettings, spec_toml, with_run_settings
 
-__all__ = ["CampaignSpec", "CampaignStore", "run_record", "execute", "run_campaign",
+__all__ = ["CampaignSpec", "CampaignStore", "run_record", "run_campaign",
            "summarize", "summarize_store", "summary_table", "read_rows", "finish", "ROW_COLUMNS",
-           "sample_record", "result_row",
-           "ACCURATE_E_V", "EXECUTORS", "HISTORY_RUNS", "auto_batch", "Executor",
-           "run_keyed", "spec_toml"]
+           "sample_record", "variate_record", "result_row", "ACCURATE_E_V", "HISTORY_RUNS"]
 
 #: |e_V(t_final)| at or below this [ft/s], with no chattering, counts as accurate tracking.
 ACCURATE_E_V = 1e-3
 #: The fixed columns of ``runs.csv`` (then the SPEC 10 figures, then ``param.*``).
 ROW_COLUMNS = ("run", "case", "controller", "status", "diverged_at", "e_V_final", "e_h_final",
                "max_abs_e_V_after_20s", "max_abs_e_h_after_20s")
-EXECUTORS = ("serial", "processes", "dask")
 _HISTORY_RATE = 1.0  # Hz of the |e_V|, |e_h| histories kept for the band figures
 _RMS_WINDOW = 50.0  # s, width of the rms_e_V_* / rms_e_h_* windows
 #: Runs ``0 .. HISTORY_RUNS - 1`` keep their |e_V|, |e_h| histories in the store: the band
@@ -105,6 +98,7 @@ def _tuple_of(name: str, values, allowed: Sequence[str], own: bool = False
     return values
 
 
+@with_run_settings()
 @dataclass(frozen=True)
 class CampaignSpec:
     """What a campaign runs. Every field is data: it round-trips through ``campaign.toml``."""
@@ -117,22 +111,6 @@ class CampaignSpec:
     """Actuator cases, each run on every sample."""
     controllers: tuple[str, ...] = ("aatc", "catc")
     """Controllers, each run on every sample and case (compared pairwise)."""
-    preset: str | ControllerParams = "tuned"
-    """Controller preset: a name in ``PRESETS`` (stored by name) or a design used as a
-    preset, e.g. read from a preset file (stored as its contents, a ``[preset]`` table)."""
-    dispersion: DispersionSpec | str = "10%"
-    """Dispersion of the truth model (a spec, a level such as ``"10%"`` or a TOML path)."""
-    disturbances: Disturbances | None = None
-    """Disturbance profiles; noise without its own seed gets one per sample."""
-    t_final: float = 200.0
-    """Horizon [s]."""
-    sample_rate: float = 20.0
-    """Output samples per second of every run [Hz] (the burst figures are per sample)."""
-    solver: SolverSettings = field(default_factory=SolverSettings)
-    """Integrator settings."""
-    design_model: str = "nominal"
-    """``nominal``: the controller is designed on ``HFVParams()`` (SPEC 9); ``truth``:
-    on the sample itself (perfect model knowledge)."""
     actuator_blocks: dict[str, str] | None = None
     """Actuators of your own, ``{"Phi" | "delta_e": "MODULE:FUNCTION"}`` (they run on the
     interconnect backend)."""
@@ -141,6 +119,10 @@ class CampaignSpec:
     {name: value}}``: every run of that controller calls ``f(design_params, design_trim,
     **kwargs)``; stored in ``campaign.toml`` (a ``[controller_kwargs."MODULE:FUNCTION"]``
     table), so the campaign reruns."""
+    run: RunSettings = field(default_factory=RunSettings)
+    """What every run shares (:class:`hfvctl.studies.settings.RunSettings`): ``preset``,
+    ``dispersion``, ``disturbances``, ``t_final``, ``sample_rate``, ``solver``,
+    ``design_model``; each is also a keyword of the constructor and an attribute."""
 
     def __post_init__(self) -> None:
         for name in ("n", "seed"):
@@ -158,28 +140,6 @@ class CampaignSpec:
             raise ValueError(f"actuator_blocks must map Phi / delta_e to 'MODULE:FUNCTION', got "
                              f"{blocks!r}")
         object.__setattr__(self, "controller_kwargs", self._checked_kwargs())
-        if not (isinstance(self.preset, ControllerParams) or self.preset in PRESETS):
-            raise ValueError(f"unknown preset {self.preset!r}; expected one of {tuple(PRESETS)} "
-                             "or a ControllerParams")
-        if isinstance(self.dispersion, str):
-            object.__setattr__(self, "dispersion", parse_dispersion(self.dispersion))
-        if not isinstance(self.dispersion, DispersionSpec):
-            raise ValueError(f"CampaignSpec.dispersion must be a DispersionSpec or a level, got "
-                             f"{type(self.dispersion).__name__}")
-        if self.disturbances is not None and not isinstance(self.disturbances, Disturbances):
-            raise ValueError("CampaignSpec.disturbances must be a Disturbances or None")
-        t = self.t_final
-        if not isinstance(t, (int, float)) or not math.isfinite(t) or t <= 0:
-            raise ValueError(f"CampaignSpec.t_final must be positive and finite, got {t!r}")
-        if self.design_model not in ("nominal", "truth"):
-            raise ValueError(f"unknown design_model {self.design_model!r}; expected 'nominal' "
-                             "or 'truth'")
-        r = self.sample_rate
-        if isinstance(r, bool) or not isinstance(r, (int, float)) or not math.isfinite(r) \
-                or r <= 0:
-            raise ValueError(f"CampaignSpec.sample_rate must be positive and finite, got {r!r}")
-        # the run's own bound on horizon x rate (what one run holds in memory), before any run
-        Scenario(t_final=float(t), sample_rate=float(r))
 
     def _checked_kwargs(self) -> dict | None:
         kwargs = self.controller_kwargs or {}
@@ -277,16 +237,7 @@ class CampaignSpec:
     def to_dict(self) -> dict:
         """Plain data (what ``campaign.toml`` holds, less the version)."""
         d = {"n": self.n, "seed": self.seed, "cases": list(self.cases),
-             "controllers": list(self.controllers),
-             # a name stays a name (old campaign.toml files); a design is its contents
-             "preset": (preset_to_dict(self.preset) if isinstance(self.preset, ControllerParams)
-                        else self.preset),
-             "t_final": float(self.t_final), "sample_rate": float(self.sample_rate),
-             "design_model": self.design_model,
-             "solver": {"method": self.solver.method, "rtol": self.solver.rtol,
-                        "atol": self.solver.atol, "atol_large": self.solver.atol_large}}
-        if self.solver.max_step != math.inf:
-            d["solver"]["max_step"] = self.solver.max_step
+             "controllers": list(self.controllers), **self.run.to_dict()}
         if self.actuator_blocks:
             d["actuator_blocks"] = dict(self.actuator_blocks)
         if self.controller_kwargs:  # absent when none: older campaign.toml files still match
@@ -295,7 +246,7 @@ class CampaignSpec:
 
     def to_toml(self) -> str:
         """``campaign.toml``: this spec, its dispersion and disturbances, and the hfvctl version."""
-        return spec_toml("campaign", self.to_dict(), self.dispersion, self.disturbances)
+        return spec_toml("campaign", self.to_dict(), self.run)
 
     @classmethod
     def from_toml(cls, text: str, source: str = "campaign.toml") -> CampaignSpec:
@@ -312,19 +263,6 @@ class CampaignSpec:
             data["preset"] = preset_from_dict(data["preset"], f"{source}: [preset]")
         return cls(dispersion=dispersion, disturbances=disturbances, solver=solver,
                    **{k: tuple(v) if isinstance(v, list) else v for k, v in data.items()})
-
-
-def spec_toml(kind: str, data: dict, dispersion: DispersionSpec,
-              disturbances: Disturbances | None) -> str:
-    """A study's spec as TOML (a campaign, a search, a tune): its plain ``data``, the
-    dispersion and disturbances as their readers write them, and the hfvctl version. What
-    a store keeps to recognise the study on a rerun."""
-    out = {"hfvctl_version": __version__, **data,
-           # each reader owns its format: store the data it reads back
-           "dispersion": _toml.loads(dump_dispersion(dispersion))}
-    if disturbances is not None:
-        out["disturbances"] = disturbances.to_dict()
-    return f"# hfvctl {kind}, written by hfvctl {__version__}\n" + _toml.dumps(out)
 
 
 # ------------------------------------------------------------------ one task
@@ -367,7 +305,24 @@ def sample_record(spec: CampaignSpec, task: tuple[int, str, str], sample) -> dic
     row, history = result_row(result)
     row = {"run": run_index, "case": case, "controller": controller, **row}
     row.update(sample.columns())
-    return {"key": _task_key(task), "row": row, "history": history, "message": result.message}
+    return {"key": _task_key(task), "index": spec.task_index(task), "row": row,
+            # histories are kept for the band figures' first runs only
+            "history": history if run_index < HISTORY_RUNS else {}, "message": result.message}
+
+
+def variate_record(spec: CampaignSpec, task: tuple[int, str, str], z, reqs: Sequence,
+                   index: int) -> tuple[dict, list[float]]:
+    """:func:`sample_record` of ``task`` on the truth at variates ``z`` (a worst-case
+    candidate, a tune's model, a grid point), keyed ``index``, its row holding each
+    requirement's robustness ``rho_1`` …; no history. Returns the record and the
+    robustness values (what a proposer's worker executes)."""
+    sample = spec.dispersion.sample_at(z, actuator_case=task[1])
+    record = sample_record(spec, task, sample)
+    rhos = [r.robustness(record["row"]) for r in reqs]
+    record["row"].update({f"rho_{k}": v for k, v in enumerate(rhos, start=1)})
+    record["history"] = {}
+    record["index"] = index
+    return record, rhos
 
 
 def result_row(result) -> tuple[dict, dict]:
@@ -415,16 +370,9 @@ def _none_to_nan(v):
 
 # ------------------------------------------------------------------ store
 
-_STORE_FILE = "store.sqlite"
-
-
-def spec_difference(a, b) -> str:
-    """The first field where the specs ``a`` and ``b`` differ, as ``field = A (not B)``."""
-    da, db = a.to_dict(), b.to_dict()
-    for key in list(da) + [k for k in db if k not in da]:
-        if da.get(key) != db.get(key):
-            return f"{key} = {da.get(key)!r} (not {db.get(key)!r})"
-    return "the same fields, other values"
+def _data(spec: CampaignSpec) -> dict:
+    """A campaign spec as the plain data its TOML holds (dispersion and disturbances too)."""
+    return _toml.loads(spec.to_toml())
 
 
 class CampaignStore:
@@ -437,9 +385,9 @@ class CampaignStore:
     ``records.imported/``.
     """
 
-    def __init__(self, directory: str | os.PathLike[str]) -> None:
+    def __init__(self, directory: str | os.PathLike[str], store=None) -> None:
         self.dir = Path(directory)
-        self._store = None
+        self._store = store  # a session's (hfvctl.studies.engine.Session), or opened here
         self.spec: CampaignSpec | None = None
 
     @property
@@ -462,37 +410,32 @@ class CampaignStore:
             self._store = None
 
     def open(self, spec: CampaignSpec) -> None:
-        """Create the store for ``spec``, or check that it holds the same campaign."""
-        from hfvctl.studies.store import Store
+        """Create the store for ``spec``, or check that it holds the same campaign
+        (:func:`hfvctl.studies.engine.open_study`) and that ``campaign.toml`` still says
+        so."""
+        from hfvctl.studies.engine import open_study, refuse_different, spec_difference
 
         toml_path = self.dir / "campaign.toml"
-        legacy = self.dir / "records"
-        db = self.dir / _STORE_FILE
         in_file = (CampaignSpec.from_toml(read_text(toml_path, "campaign file"), str(toml_path))
                    if toml_path.exists() else None)
-        store, old = None, in_file
-        if db.exists():
-            store = Store(db)
-            have = store.study_spec(STUDY)
-            old = CampaignSpec.from_toml(have[1], str(db)) if have else None
-            if old is not None and in_file is not None and in_file != old:
+        store = self.store
+        have = store.study_spec(STUDY)
+        if have is not None and in_file is not None:
+            held = CampaignSpec.from_toml(have[1], str(store.path))
+            if in_file != held:
                 # the data was made with the store's spec: a file that says otherwise lies
-                store.close()
                 raise ValueError(f"{toml_path} was edited after this campaign began: "
-                                 f"{spec_difference(in_file, old)} in the file, as against "
-                                 f"the store {db}; restore it, or use another --out")
-        if old is not None and old != spec:
-            if store is not None:
-                store.close()
-            raise ValueError(f"{self.dir} holds a different campaign ({toml_path}): "
-                             f"{spec_difference(spec, old)} asked for, as against the one "
-                             "there; use another --out or remove it")
-        if store is None:
-            store = Store(db)
-        store.open_study(STUDY, "campaign", spec.to_toml(), spec.columns(), __version__)
-        self._store, self.spec = store, spec
+                                 f"{spec_difference(_data(in_file), _data(held))} in the "
+                                 f"file, as against the store {store.path}; restore it, or use "
+                                 "another --out")
+        where = f"{self.dir} ({toml_path})"
+        if have is None and in_file is not None:  # a directory prepared by hand, no store yet
+            refuse_different(_data(spec), _data(in_file), "campaign", STUDY, where)
+        open_study(store, STUDY, "campaign", spec.to_toml(), spec.columns(), where=where)
+        self.spec = spec
         if not toml_path.exists():
             atomic_write_text(toml_path, spec.to_toml())
+        legacy = self.dir / "records"
         if legacy.is_dir():
             self._import_json(legacy)
 
@@ -519,23 +462,21 @@ class CampaignStore:
         self.write_many([record])
 
     def write_many(self, records: Sequence[dict]) -> int:
-        """Write records in one transaction; a task already stored is kept as it was.
+        """Write records in one transaction (:func:`hfvctl.studies.engine.commit`); a task
+        already stored is kept as it was. Histories are kept for runs below
+        :data:`HISTORY_RUNS` only. Returns the number of rows newly stored."""
+        from hfvctl.studies.engine import commit
 
-        Histories are kept for runs below :data:`HISTORY_RUNS` only. Returns
-        the number of rows newly stored.
-        """
         spec = self.spec
         if spec is None:
             raise ValueError("CampaignStore.open(spec) first")
-        rows, hist = [], []
+        keyed = []
         for rec in records:
             row = rec["row"]
-            key = spec.task_index((row["run"], row["case"], row["controller"]))
-            rows.append((key, row))
-            if row["run"] < HISTORY_RUNS and rec.get("history"):
-                hist += [(key, name, np.asarray(v, dtype=np.float64).tobytes())
-                         for name, v in rec["history"].items()]
-        return self.store.write(STUDY, rows, hist) if rows else 0
+            keyed.append({"index": spec.task_index((row["run"], row["case"], row["controller"])),
+                          "row": row,
+                          "history": rec.get("history") if row["run"] < HISTORY_RUNS else None})
+        return commit(self.store, STUDY, keyed)
 
     def rows(self, where: str = "", params: Sequence = ()) -> Iterator[dict]:
         """Rows in task order, streamed (``where``: an SQL condition, e.g. ``'"run" < ?'``)."""
@@ -557,309 +498,6 @@ class CampaignStore:
         return out
 
 
-# ------------------------------------------------------------------ executors
-
-def _require_dask() -> None:
-    try:
-        import distributed  # noqa: F401
-    except ImportError:
-        raise ValueError('running on Dask needs the dask extra: pip install "hfvctl[dask]"'
-                         ) from None
-
-
-def _local_cluster(workers: int):
-    """A scheduler and ``workers`` single-threaded workers on 127.0.0.1, each in its own
-    process. Not ``LocalCluster``: its scheduler runs inside the client process, and a
-    scheduler keeps a little per submitted task (Dask's span metadata, one entry per
-    ``submit``; measured 0.3 KB per task), so the client would grow with n."""
-    from distributed.deploy.subprocess import SubprocessCluster
-
-    # what matters of a worker reaches the client: a task's exception, a worker lost for
-    # good (KilledWorker). What the workers would log on the user's terminal besides is
-    # their own shutdown: tracebacks of connections closed under them on Ctrl-C
-    return SubprocessCluster(host="127.0.0.1", dashboard_address=None, n_workers=workers,
-                             threads_per_worker=1, silence_logs=logging.CRITICAL)
-
-
-#: Seconds the Dask client waits for the scheduler's handshake.
-CONNECT_TIMEOUT = 5
-
-
-def _dask_client(scheduler: str, workers: int):
-    from distributed import Client
-
-    if scheduler == "local":
-        import signal
-
-        # a terminal's Ctrl-C goes to the whole process group: a scheduler that dies under
-        # the client makes it wait 30 s and print tracebacks. Started with SIGINT blocked
-        # (the mask of Dask's event-loop thread, started here, passes to what it spawns),
-        # the scheduler lives until the client closes it. A worker's nanny unblocks it
-        # again (multiprocessing's resource tracker does), so workers stop their tasks at
-        # once: the client closes them anyway.
-        previous = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
-        try:
-            cluster = _local_cluster(workers)
-            return Client(cluster), cluster
-        finally:
-            signal.pthread_sigmask(signal.SIG_SETMASK, previous)
-    # a scheduler that accepts but never answers is given up after CONNECT_TIMEOUT
-    if os.path.isfile(scheduler):  # a scheduler file (dask scheduler --scheduler-file)
-        return Client(scheduler_file=scheduler, timeout=CONNECT_TIMEOUT), None
-    # TLS and other security settings come from Dask's own configuration
-    return Client(scheduler, timeout=CONNECT_TIMEOUT), None
-
-
-def _chunks(tasks: Iterable, size: int) -> Iterator[list]:
-    it = iter(tasks)
-    while True:
-        chunk = list(islice(it, size))
-        if not chunk:
-            return
-        yield chunk
-
-
-def _ramped_chunks(tasks: Iterable, size: int) -> Iterator[list]:
-    """Chunks of 1, 2, 4, … tasks up to ``size``, then ``size``: the first result (and the
-    progress rate) arrives after one task whatever the batch, and the number of chunks
-    grows by at most log2(size)."""
-    it = iter(tasks)
-    k = 1
-    while True:
-        chunk = list(islice(it, k))
-        if not chunk:
-            return
-        yield chunk
-        k = min(2 * k, size)
-
-
-def _run_batch(fn: Callable, spec, tasks: list) -> list:
-    return [fn(spec, task) for task in tasks]
-
-
-#: Tasks in flight per worker: enough to hide a round trip, few enough that nothing grows.
-IN_FLIGHT_PER_WORKER = 4
-#: The automatic batch keeps a campaign at or below this many submissions (plus the
-#: log2(batch) small ones :func:`_ramped_chunks` starts with): a Dask scheduler keeps a
-#: little per submission for the whole session (span metadata, ≈ 1 KB measured by
-#: analysis/bench_campaign_scale.py), so its memory stays bounded whatever n.
-MAX_SUBMISSIONS = 10_000
-
-
-def auto_batch(n_tasks: int) -> int:
-    """Tasks per submission for a campaign of ``n_tasks``: 1 up to
-    :data:`MAX_SUBMISSIONS` tasks, then enough that there are at most that many
-    submissions.
-
-    Examples
-    --------
-    >>> from hfvctl.studies.campaign import auto_batch
-    >>> auto_batch(400), auto_batch(50_000), auto_batch(10**6)
-    (1, 5, 100)
-    """
-    return max(1, -(-int(n_tasks) // MAX_SUBMISSIONS))
-
-
-def execute(fn: Callable, spec: CampaignSpec, tasks: Iterable, on_done: Callable[[dict], None],
-            workers: int = 1, scheduler: str | None = None, in_flight: int | None = None,
-            batch: int = 1) -> None:
-    """Run ``fn(spec, task)`` for every task and call ``on_done(record)`` as each completes.
-
-    Serial for ``workers == 1`` and no scheduler; a process pool for
-    ``workers > 1``; Dask distributed when ``scheduler`` is ``"local"`` (a
-    local Dask cluster of ``workers`` processes on 127.0.0.1) or the address or
-    scheduler file of a running scheduler.
-
-    ``tasks`` is consumed lazily: at most ``in_flight`` submissions (default
-    :data:`IN_FLIGHT_PER_WORKER` per worker; on Dask re-read from the
-    scheduler as workers join or leave) are pending at any time, each of
-    ``batch`` tasks, topped up as results arrive. Dask retries the tasks of a
-    lost worker (twice); the store keeps each task once whoever repeats it.
-    Ctrl-C cancels what has not finished and re-raises. :class:`Executor`
-    keeps the workers for several calls.
-    """
-    with Executor(workers, scheduler, in_flight, batch) as ex:
-        ex.run(fn, spec, tasks, on_done)
-
-
-class Executor:
-    """Serial, process-pool or Dask execution (:func:`execute`) whose workers, pool or
-    client are kept across :meth:`run` calls: a search submits one batch per optimiser
-    step and pays the start-up (and each worker's compiled loops) once.
-
-    A context manager; the pool, the client and a local cluster it started are
-    closed on exit.
-    """
-
-    def __init__(self, workers: int = 1, scheduler: str | None = None,
-                 in_flight: int | None = None, batch: int = 1) -> None:
-        if isinstance(batch, bool) or not isinstance(batch, (int, np.integer)) or batch < 1:
-            raise ValueError(f"batch must be >= 1, got {batch!r}")
-        if int(workers) < 1:
-            raise ValueError(f"workers must be >= 1, got {workers!r}")
-        self.workers, self.scheduler = int(workers), scheduler
-        self.in_flight, self.batch = in_flight, int(batch)
-        self._pool = self._client = self._cluster = None
-        if scheduler is not None:
-            _require_dask()
-            self._client, self._cluster = _dask_client(scheduler, self.workers)
-        elif self.workers > 1:
-            from hfvctl.studies.executor import Workers
-
-            self._pool = Workers(self.workers)
-
-    def __enter__(self) -> Executor:
-        return self
-
-    def __exit__(self, exc_type, exc, tb) -> None:
-        self.close(terminate=exc_type is not None)
-
-    def close(self, terminate: bool = False) -> None:
-        """Stop the pool (at once if ``terminate``), close the client and its cluster."""
-        if self._pool is not None:
-            self._pool.terminate() if terminate else self._pool.close()
-            self._pool = None
-        if self._client is not None:
-            # futures cut off on purpose: Dask (and tornado, which runs its callbacks) would
-            # log each lost gather with a traceback
-            logs = [logging.getLogger(n) for n in ("distributed", "tornado")]
-            levels = [log.level for log in logs]
-            if terminate:
-                for log in logs:
-                    log.setLevel(logging.CRITICAL)
-            try:
-                self._client.close()
-                if self._cluster is not None:
-                    self._cluster.close()
-            finally:
-                for log, level in zip(logs, levels):
-                    log.setLevel(level)
-            self._client = self._cluster = None
-
-    def run(self, fn: Callable, spec, tasks: Iterable, on_done: Callable[[dict], None],
-            tag: str = "") -> None:
-        """``fn(spec, task)`` for every task, ``on_done(record)`` as each completes.
-
-        ``tag`` tells apart tasks of one spec with equal indices (a study's name): it is
-        part of their Dask keys."""
-        if self._client is not None:
-            _execute_dask(self._client, fn, spec, tasks, on_done, self.workers, self.in_flight,
-                          self.batch, tag)
-        elif self._pool is None:
-            for task in tasks:
-                on_done(fn(spec, task))
-        else:
-            limit = self.in_flight or IN_FLIGHT_PER_WORKER * self.workers
-            results = self._pool.imap_unordered(
-                _call, ((fn, spec, chunk) for chunk in _ramped_chunks(tasks, self.batch)),
-                limit)
-            try:
-                for records in results:
-                    for record in records:
-                        on_done(record)
-            finally:
-                results.close()  # stops the workers if on_done or Ctrl-C ended the loop early
-
-
-def run_keyed(executor: Executor, store, study: str, fn: Callable, spec,
-              tasks: Sequence, check: Callable[[dict, object], str | None] | None = None,
-              on_row: Callable[[dict], None] | None = None) -> tuple[list[dict], int]:
-    """The rows of ``tasks`` in order, keyed by ``spec.task_index(task)``: those the store
-    holds are read back, the others run by ``executor`` and committed one by one as they
-    arrive (what a study that proposes runs in batches, a search or a tuner, needs to
-    resume after SIGKILL without running a committed task again).
-
-    ``check(stored_row, task)`` returns why a stored row is not this task's (a message:
-    the store holds another study), or None. ``on_row(row)`` is called per row run.
-    Returns ``(rows, number run now)``.
-    """
-    keys = [int(spec.task_index(t)) for t in tasks]
-    if not keys:
-        return [], 0
-    lo, hi = min(keys), max(keys)
-    stored = {r["key"]: r for r in store.rows(study, where='"key" >= ? AND "key" <= ?',
-                                              params=(lo, hi))}
-    for key, task in zip(keys, tasks):
-        row = stored.get(key)
-        why = None if row is None or check is None else check(row, task)
-        if why is not None:
-            raise ValueError(f"the store's row {key} of {study!r} {why}: it holds a different "
-                             "study (another hfvctl version?); use another --out")
-    missing = [t for k, t in zip(keys, tasks) if k not in stored]
-    ran = 0
-
-    def on_done(record: dict) -> None:
-        nonlocal ran
-        row = record["row"]
-        store.write(study, [(record["index"], row)])
-        ran += 1
-        if on_row is not None:
-            on_row(row)
-
-    if missing:
-        executor.run(fn, spec, missing, on_done, tag=study)
-        # every row as the store gives it back (the same types on a rerun)
-        stored = {r["key"]: r for r in store.rows(study, where='"key" >= ? AND "key" <= ?',
-                                                  params=(lo, hi))}
-    return [stored[k] for k in keys], ran
-
-
-def _execute_dask(client, fn, spec, tasks, on_done, workers, in_flight, batch,
-                  tag: str = "") -> None:
-    import time
-
-    from dask.base import tokenize
-    from distributed import as_completed
-
-    # deterministic keys: a restarted client asking for a task still on the scheduler
-    # attaches to it instead of running it twice
-    token = tokenize(spec.to_toml() if hasattr(spec, "to_toml") else repr(spec),
-                     fn.__module__, fn.__qualname__, *([tag] if tag else []))
-    index = spec.task_index if hasattr(spec, "task_index") else repr
-    chunks = _ramped_chunks(tasks, batch)
-    # with_results: the results are gathered in the background as tasks finish, not by
-    # one blocking round trip per future in this loop
-    ac = as_completed(with_results=True)
-    state = {"limit": in_flight or IN_FLIGHT_PER_WORKER * max(1, workers), "checked": 0.0}
-
-    def limit() -> int:
-        if in_flight is None and time.monotonic() - state["checked"] > 2.0:
-            state["checked"] = time.monotonic()
-            state["limit"] = IN_FLIGHT_PER_WORKER * max(1, sum(client.nthreads().values()))
-        return state["limit"]
-
-    def top_up() -> None:
-        while ac.count() < limit():
-            chunk = next(chunks, None)
-            if chunk is None:
-                return
-            # the key names the chunk's tasks, not only its first: after a restart the
-            # pending tasks chunk differently, and a stale chunk must not be attached to
-            ids = [index(t) for t in chunk]
-            ac.add(client.submit(_run_batch, fn, spec, chunk, retries=2,
-                                 key=f"hfvctl-task-{token}-{ids[0]}-{tokenize(ids)[:12]}"))
-
-    try:
-        top_up()
-        for fut, records in ac:
-            fut.release()
-            for record in records:
-                on_done(record)
-            top_up()
-    except BaseException:
-        for fut in list(ac.futures):
-            fut.cancel()
-        raise
-
-
-def _call(args):
-    fn, spec, tasks = args
-    return _run_batch(fn, spec, tasks)
-
-
-#: The client commits the records it has received every this many records or seconds.
-COMMIT_EVERY = (256, 1.0)
-
 
 def run_campaign(spec: CampaignSpec, out: str | os.PathLike[str], workers: int = 1,
                  scheduler: str | None = None,
@@ -871,54 +509,30 @@ def run_campaign(spec: CampaignSpec, out: str | os.PathLike[str], workers: int =
     store are not run again. ``progress(done, total, record)`` is called once
     with ``record=None`` before the first task is submitted (workers
     starting), then per new record. ``in_flight`` and ``batch``: see
-    :func:`execute`; ``batch=None``: :func:`auto_batch` of the tasks. Records are
-    committed in transactions of ``COMMIT_EVERY`` records or seconds, and at the end (or
-    on Ctrl-C).
+    :func:`hfvctl.studies.executor.execute`; ``batch=None``: :func:`auto_batch` of the
+    tasks. Records are committed as every study's are
+    (:meth:`hfvctl.studies.engine.Session.execute`).
     """
-    import time
+    from hfvctl.studies.engine import Session
 
-    if int(workers) < 1:
-        raise ValueError(f"workers must be >= 1, got {workers!r}")
-    if scheduler is not None:
-        _require_dask()
-    if batch is None:
-        batch = auto_batch(spec.n_tasks)
-    if isinstance(batch, bool) or not isinstance(batch, (int, np.integer)) or batch < 1:
-        raise ValueError(f"batch must be an integer >= 1, got {batch!r}")
-    store = CampaignStore(out)
-    store.open(spec)
-    try:
-        count = store.count()
-        total = spec.n_tasks
+    batch = auto_batch(spec.n_tasks) if batch is None else batch
+    with Session(out, workers=workers, scheduler=scheduler, in_flight=in_flight,
+                 batch=batch) as session:
+        store = CampaignStore(out, session.store)
+        store.open(spec)
+        count, total = store.count(), spec.n_tasks
         if progress is not None:
             progress(count, total, None)
-        buffer: list[dict] = []
-        last = time.monotonic()
 
-        def flush() -> None:
-            nonlocal last
-            store.write_many(buffer)
-            buffer.clear()
-            last = time.monotonic()
-
-        def on_done(record):
+        def on_record(record: dict) -> None:
             nonlocal count
-            buffer.append(record)
             count += 1
-            if len(buffer) >= COMMIT_EVERY[0] or time.monotonic() - last >= COMMIT_EVERY[1]:
-                flush()
             if progress is not None:
                 progress(count, total, record)
 
         if count < total:
-            try:
-                execute(run_record, spec, store.pending(spec), on_done, workers, scheduler,
-                        in_flight, batch)
-            finally:
-                flush()  # what has arrived is kept, also on Ctrl-C
+            session.execute(STUDY, run_record, spec, store.pending(spec), on_record)
         return finish(store)
-    finally:
-        store.close()
 
 
 def finish(store: CampaignStore) -> dict:

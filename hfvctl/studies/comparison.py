@@ -15,7 +15,7 @@ from hfvctl.blocks.actuators import ACTUATOR_CASES
 from hfvctl.blocks.controllers import CONTROLLERS, ControllerParams
 from hfvctl.sim.metrics import compute_metrics
 from hfvctl.sim.scenarios import Scenario, SimulationResult, SolverSettings, run
-from hfvctl.studies.executor import imap_unordered
+from hfvctl.studies.executor import Executor
 
 __all__ = ["comparison_scenarios", "run_many", "run_comparison", "comparison_metrics",
            "comparison_table", "conclusions"]
@@ -35,15 +35,16 @@ def comparison_scenarios(cases: Sequence[str] = ACTUATOR_CASES,
                      **fields) for c in cases for k in controllers]
 
 
-def _run_one(args):
-    scenario, backend = args
-    return run(scenario, backend=backend)
+def _run_indexed(backend: str, task: tuple[int, Scenario]) -> tuple[int, SimulationResult]:
+    k, scenario = task
+    return k, run(scenario, backend=backend)
 
 
 def run_many(scenarios: Sequence[Scenario], backend: str = "compiled", jobs: int = 1,
              on_done: Callable[[int, int, SimulationResult], None] | None = None
              ) -> list[SimulationResult]:
-    """Run scenarios, ``jobs`` at a time in worker processes; results in input order.
+    """Run scenarios, ``jobs`` at a time in worker processes (the studies' one
+    :class:`~hfvctl.studies.executor.Executor`); results in input order.
 
     ``on_done(k, n, result)`` is called as each run finishes (progress).
     Ctrl-C (a run that reports ``interrupted``, or the signal in this
@@ -54,8 +55,9 @@ def run_many(scenarios: Sequence[Scenario], backend: str = "compiled", jobs: int
     results: list[SimulationResult | None] = [None] * len(scenarios)
     done = 0
 
-    def take(k, res):
+    def take(record: tuple[int, SimulationResult]) -> None:
         nonlocal done
+        k, res = record
         if res.status == "interrupted":
             raise KeyboardInterrupt
         results[k] = res
@@ -63,23 +65,9 @@ def run_many(scenarios: Sequence[Scenario], backend: str = "compiled", jobs: int
         if on_done:
             on_done(done, len(scenarios), res)
 
-    if jobs == 1 or len(scenarios) == 1:
-        for k, s in enumerate(scenarios):
-            take(k, run(s, backend=backend))
-        return results
-    done_runs = imap_unordered(_indexed, enumerate((s, backend) for s in scenarios),
-                               jobs)
-    try:
-        for k, res in done_runs:
-            take(k, res)
-    finally:
-        done_runs.close()  # stops the workers if a run was interrupted
+    with Executor(min(int(jobs), max(1, len(scenarios)))) as executor:
+        executor.run(_run_indexed, backend, list(enumerate(scenarios)), take)
     return results
-
-
-def _indexed(item):
-    k, args = item
-    return k, _run_one(args)
 
 
 def run_comparison(cases: Sequence[str] = ACTUATOR_CASES,
@@ -155,13 +143,23 @@ def conclusions(metrics: dict) -> list[str]:
         shrinking = len(keys) >= 2 and rms_a[keys[-1]] < 0.1 * rms_a[keys[1]]
         eVa, eVc = abs(a["e_V"]["final"]), abs(c["e_V"]["final"])
         eha, ehc = abs(a["e_h"]["final"]), abs(c["e_h"]["final"])
-        v_ratio = eVc / eVa if eVa > 0 else float("inf")
-        h_ratio = ehc / eha if eha > 0 else float("inf")
         v_text = ("velocity error keeps shrinking (accurate tracking)" if shrinking
                   else "velocity error does not keep shrinking")
-        h_text = ("altitude error is also far below CATC's" if h_ratio >= 20
-                  else f"altitude error stays bounded at {eha:.3g} ft, "
-                       f"{'close to' if 0.2 < h_ratio < 5 else 'unlike'} CATC's {ehc:.3g} ft")
         out.append(f"{case}: AATC's {v_text}: |e_V| = {eVa:.2g} ft/s at the end, "
-                   f"{v_ratio:.0f}× below CATC's {eVc:.2g} ft/s; the {h_text}.")
+                   f"{_relative(eVa, eVc)} CATC's {eVc:.2g} ft/s; the altitude error ends at "
+                   f"{eha:.3g} ft, {_relative(eha, ehc)} CATC's {ehc:.3g} ft.")
     return out
+
+
+def _relative(a: float, c: float) -> str:
+    """How ``a`` compares with ``c`` in words that carry the ratio: ``"5.3× below"``,
+    ``"2.1× above"``, or ``"within 25 % of"``."""
+    if a == c or (c > 0 and 0.8 <= a / c <= 1.25):
+        return "within 25 % of"
+    if a < c:
+        return "far below" if a == 0 else f"{_times(c / a)} below"
+    return "far above" if c == 0 else f"{_times(a / c)} above"
+
+
+def _times(r: float) -> str:
+    return f"{r:.0f}×" if r >= 10 else f"{r:.2g}×"

@@ -428,7 +428,12 @@ class DispersionSpec:
         if not isinstance(rng, np.random.Generator):
             raise ValueError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
         # drawn even when unused: fixed order, same values in every case
-        return self.sample_at([d.draw(rng) for d in self.dispersions], nominal, actuator_case)
+        return self.sample_at(self.draw(rng), nominal, actuator_case)
+
+    def draw(self, rng: np.random.Generator) -> tuple[float, ...]:
+        """The variates :meth:`sample` draws from ``rng``, in :attr:`dispersions` order
+        (``draw(sample_generator(seed, i))``: sample i of a campaign with ``seed``)."""
+        return tuple(d.draw(rng) for d in self.dispersions)
 
     def box(self) -> np.ndarray:
         """The supports of the variates, ``(len(dispersions), 2)``: the search space of a

@@ -54,10 +54,11 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
+from typing import ClassVar
 
 import numpy as np
 
-from hfvctl import __version__, _toml
+from hfvctl import _toml
 from hfvctl.blocks.actuators import ACTUATOR_CASES
 from hfvctl.blocks.controllers import (
     STAGES,
@@ -66,15 +67,15 @@ from hfvctl.blocks.controllers import (
     preset_to_dict,
 )
 from hfvctl.loop.closedloop import check_controller_kwargs
-from hfvctl.sim.disturbances import Disturbances
-from hfvctl.sim.integrate import SolverSettings
-from hfvctl.studies.campaign import CampaignSpec, Executor, run_keyed, sample_record, spec_toml
+from hfvctl.studies.campaign import CampaignSpec, variate_record
 from hfvctl.studies.dispersions import (
     DispersionSpec,
-    parse_dispersion,
     sample_generator,
 )
+from hfvctl.studies.engine import Session
+from hfvctl.studies.executor import Executor
 from hfvctl.studies.requirements import Requirement, parse_requirements
+from hfvctl.studies.settings import KeyedStudy, RunSettings, spec_toml, with_run_settings
 
 __all__ = ["Tunable", "FactoryDesign", "design_to_dict", "parse_tunables", "load_tunables",
            "tunables_to_toml", "TuneSpec",
@@ -342,14 +343,15 @@ def parse_objective(text: str, columns: Mapping[str, str] | None = None) -> Obje
 
 # ------------------------------------------------------------------ the spec
 
+@with_run_settings(dispersion="20%")
 @dataclass(frozen=True)
-class TuneSpec:
+class TuneSpec(KeyedStudy):
     """What a tune runs. Every field is data (stored with the tune)."""
+
+    KIND: ClassVar[str] = "tune"
 
     tunables: tuple[Tunable, ...]
     """The fields searched and their ranges."""
-    preset: str | ControllerParams = "tuned"
-    """The base design: the start point, and every field not tuned (of ``aatc``/``catc``)."""
     controller: str = "aatc"
     """``aatc`` (the design itself), ``catc`` (:func:`hfvctl.blocks.controllers.catc` of it), or
     ``MODULE:FUNCTION``: a factory of your own ``f(design_params, design_trim, **kwargs)``
@@ -363,24 +365,12 @@ class TuneSpec:
     """Soft objective (:func:`parse_objective`), over the model set."""
     models: int = 16
     """Dispersed samples in the model set [-], ≥ 0 (the nominal model is always in)."""
-    dispersion: DispersionSpec | str = "20%"
-    """Dispersion of the samples (a spec, a level such as ``"20%"`` or a TOML path)."""
     seed: int = 0
     """Seed of the samples (run i of ``hfvctl campaign --seed SEED``), their noise and
     the optimiser."""
     worst: tuple[tuple[float, ...], ...] = ()
     """Extra models as variate vectors (one per dispersion, e.g. from a worst-case search's
     ``worstcase.json``, :func:`worst_variates`)."""
-    disturbances: Disturbances | None = None
-    """Disturbance profiles applied to every model."""
-    t_final: float = 200.0
-    """Horizon [s]."""
-    sample_rate: float = 20.0
-    """Output samples per second [Hz]."""
-    solver: SolverSettings = field(default_factory=SolverSettings)
-    """Integrator settings."""
-    design_model: str = "nominal"
-    """``nominal`` or ``truth`` (as :class:`hfvctl.studies.campaign.CampaignSpec`)."""
     budget: int = 60
     """Candidates evaluated [-], ≥ 1 (the base design first); each runs every model."""
     sigma0: float = 0.2
@@ -402,6 +392,11 @@ class TuneSpec:
     """A factory's keyword arguments that are not tuned, and the start value of those that
     are (a ``kw.NAME`` tunable without one starts at the centre of its range: the
     geometric centre of a log range)."""
+    run: RunSettings = field(default_factory=lambda: RunSettings(dispersion="20%"))
+    """What every model run shares (:class:`hfvctl.studies.settings.RunSettings`; a tune's
+    dispersion defaults to 20 %); each setting is also a keyword and an attribute. Its
+    ``preset`` is the base design: the start point, and every field not tuned (of
+    ``aatc``/``catc``)."""
 
     def __post_init__(self) -> None:
         self._check_tunables()
@@ -409,8 +404,6 @@ class TuneSpec:
             object.__setattr__(self, "requirements", (self.requirements,))
         if not self.requirements:
             raise ValueError("a tune needs at least one hard requirement (e.g. 'envelope')")
-        if isinstance(self.dispersion, str):
-            object.__setattr__(self, "dispersion", parse_dispersion(self.dispersion))
         self._check_search()
         self._check_start()
 
@@ -581,19 +574,15 @@ class TuneSpec:
         else:
             controller = "aatc" if self.is_factory else self.controller
             preset, kwargs = design, None
-        return CampaignSpec(n=n, seed=seed, cases=(self.case,),
-                            controllers=(controller,), controller_kwargs=kwargs,
-                            preset=preset,
-                            dispersion=self.dispersion, disturbances=self.disturbances,
-                            t_final=self.t_final, sample_rate=self.sample_rate,
-                            solver=self.solver, design_model=self.design_model)
+        return CampaignSpec(n=n, seed=seed, cases=(self.case,), controllers=(controller,),
+                            controller_kwargs=kwargs, run=self.run, preset=preset)
 
     def model_set(self) -> list[tuple[int, str, tuple[float, ...]]]:
         """``(run index, kind, variates)`` of each model: the nominal (its noise seed that of
         run ``models``), the samples 0 … models − 1, the worst samples."""
         zero = tuple(0.0 for _ in self.dispersion.dispersions)
         out = [(self.models, "nominal", zero)]
-        out += [(i, "sample", drawn_variates(self.dispersion, self.seed, i))
+        out += [(i, "sample", self.dispersion.draw(sample_generator(self.seed, i)))
                 for i in range(self.models)]
         out += [(self.models + 1 + j, "worst", z) for j, z in enumerate(self.worst)]
         return out
@@ -610,9 +599,7 @@ class TuneSpec:
 
     def to_dict(self) -> dict:
         """Plain data (what the store keeps to recognise the tune on a rerun)."""
-        d = self.campaign(self.seed).to_dict()
-        for k in ("n", "cases", "controllers", "controller_kwargs"):
-            d.pop(k, None)
+        d = {"seed": self.seed, **self.run.to_dict()}
         d.update(tunables={t.field: [t.low, t.high, t.scale] for t in self.tunables},
                  controller=self.controller, case=self.case,
                  requirements=list(self.requirements), objective=self.objective,
@@ -624,14 +611,6 @@ class TuneSpec:
             d["controller_kwargs"] = dict(self.controller_kwargs)
         d["preset"] = preset_to_dict(self.base_preset)
         return d
-
-    def to_toml(self) -> str:
-        """The tune as TOML."""
-        return spec_toml("tune", self.to_dict(), self.dispersion, self.disturbances)
-
-    def task_index(self, task) -> int:
-        """A model run's key: ``evaluation × n_models + model`` (validation: the run)."""
-        return int(task[0])
 
     def columns(self) -> dict[str, str]:
         """Columns of a model row: the campaign row's, then ``evaluation``, ``model``,
@@ -665,12 +644,6 @@ def nominal_scenario(spec: TuneSpec, design: Design):
                              spec.dispersion.sample_at(z, actuator_case=spec.case))
 
 
-def drawn_variates(dispersion: DispersionSpec, seed: int, index: int) -> tuple[float, ...]:
-    """The variates sample ``index`` of a campaign with ``seed`` draws."""
-    rng = sample_generator(seed, index)
-    return tuple(d.draw(rng) for d in dispersion.dispersions)
-
-
 def worst_variates(path: str | os.PathLike[str], dispersion: DispersionSpec
                    ) -> tuple[float, ...]:
     """The worst sample's variates from a worst-case search's ``worstcase.json``, in the
@@ -697,21 +670,17 @@ def evaluate_model(spec: TuneSpec, task) -> dict:
     campaign record whose row also holds the evaluation, the model, the design's tunable
     values and the hard robustness. What a worker executes."""
     key, evaluation, design, seed, run_index, model, kind, z = task
-    sample = spec.dispersion.sample_at(z, actuator_case=spec.case)
     # a graph per candidate serves only its models; a validation runs one design on all
     campaign = spec.campaign(seed, design, spec.n_models if evaluation >= 0 and
                              spec.graph_per_candidate else None)
-    record = sample_record(campaign, (run_index, spec.case, campaign.controllers[0]), sample)
+    record, rhos = variate_record(campaign, (run_index, spec.case, campaign.controllers[0]),
+                                  z, spec.reqs, key)
     row = record["row"]
-    rhos = [r.robustness(row) for r in spec.reqs]
     row.update(evaluation=evaluation, model=model, model_kind=kind)
     row.update({f"x.{t.field}": t.get(design) for t in spec.tunables})
-    row.update({f"rho_{k}": v for k, v in enumerate(rhos, start=1)})
     if spec.min_disk_margin > 0.0 and kind == "nominal":
         rhos.append(_margin_robustness(spec, design, row))
     row["rho"] = min(rhos)
-    record["history"] = {}
-    record["index"] = key
     return record
 
 
@@ -876,9 +845,9 @@ class _Candidates:
     """Candidates in order: each design's model runs from the store where it has them, else
     through the executor; returns their costs."""
 
-    def __init__(self, spec: TuneSpec, store, study: str, executor: Executor,
+    def __init__(self, spec: TuneSpec, session: Session, study: str,
                  progress: Callable[[int, int, Scores | None], None] | None) -> None:
-        self.spec, self.store, self.study, self.executor = spec, store, study, executor
+        self.spec, self.session, self.study = spec, session, study
         self.progress = progress
         self.designs: list[Design] = []
         self.scores: list[Scores] = []
@@ -898,8 +867,7 @@ class _Candidates:
              for k, u in enumerate(points)]
         designs = designs[:self.remaining]
         tasks = [t for k, d in enumerate(designs) for t in _model_tasks(spec, start + k, d)]
-        rows, ran = run_keyed(self.executor, self.store, self.study, evaluate_model, spec,
-                              tasks, lambda row, task: _same_design(spec, row, task))
+        rows, ran = _evaluate(self.session, self.study, spec, tasks)
         self.ran += ran
         m = spec.n_models
         for k, d in enumerate(designs):
@@ -979,7 +947,7 @@ def tune(spec: TuneSpec, out: str | os.PathLike[str], workers: int = 1,
     out : path
         Directory of the store (created). A rerun resumes.
     workers, scheduler
-        As :func:`hfvctl.studies.campaign.execute`: serial, a process pool, or Dask.
+        As :func:`hfvctl.studies.executor.execute`: serial, a process pool, or Dask.
     validation : int
         Held-out samples (another seed) to validate on; 0: none.
     validation_seed : int, optional
@@ -992,92 +960,77 @@ def tune(spec: TuneSpec, out: str | os.PathLike[str], workers: int = 1,
     executor : Executor, optional
         Workers to reuse.
     """
-    from hfvctl.studies.store import Store
-
     vseed = spec.seed + 1 if validation_seed is None else int(validation_seed)
     if validation and vseed == spec.seed:
         raise ValueError(f"the validation seed must differ from the tuning seed {spec.seed}: "
                          "held-out samples are samples the tune never saw")
-    Path(out).mkdir(parents=True, exist_ok=True)
-    store = Store(Path(out) / "store.sqlite")
-    own = executor is None
-    try:
-        _open(store, spec, "tune", "tune")
-        if own:
-            executor = Executor(workers, scheduler)
-        try:
-            cand = _Candidates(spec, store, "tune", executor, progress)
-            cand([], designs=[spec.base])  # the base design: the "before" of every table
-            if cand.remaining > 0:
-                (_run_cma if spec.optimiser == "cma" else _run_random)(spec, cand)
-            result = TuneResult(spec, cand.designs, cand.scores, cand.ran)
-            others = [(_label(c), get_preset(c, "aatc")) for c in compare]
-            others = [(label, d) for label, d in others if d != spec.base]  # "before" already
-            result.validation = {"training": _training_table(spec, result, others, store,
-                                                             executor)}
-            if validation:
-                designs = [("result", result.best), ("before", spec.base)] + others
-                result.validation["held_out"] = {
-                    label: dataclasses.asdict(validate(spec, d, validation, vseed, store,
-                                                       executor, f"validate-{label}"))
-                    for label, d in designs}
-                result.validation["held_out_seed"] = vseed
-                result.validation["held_out_n"] = validation
-        finally:
-            if own:
-                executor.close()
-        return result
-    finally:
-        store.close()
+    with Session(out, executor, workers, scheduler) as session:
+        _open(session, spec, "tune", "tune")
+        cand = _Candidates(spec, session, "tune", progress)
+        cand([], designs=[spec.base])  # the base design: the "before" of every table
+        if cand.remaining > 0:
+            (_run_cma if spec.optimiser == "cma" else _run_random)(spec, cand)
+        result = TuneResult(spec, cand.designs, cand.scores, cand.ran)
+        others = [(_label(c), get_preset(c, "aatc")) for c in compare]
+        others = [(label, d) for label, d in others if d != spec.base]  # "before" already
+        result.validation = {"training": _training_table(spec, result, others, session)}
+        if validation:
+            designs = [("result", result.best), ("before", spec.base)] + others
+            result.validation["held_out"] = {
+                label: dataclasses.asdict(validate(spec, d, validation, vseed, session,
+                                                   f"validate-{label}"))
+                for label, d in designs}
+            result.validation["held_out_seed"] = vseed
+            result.validation["held_out_n"] = validation
+    return result
 
 
 def _label(preset: str | ControllerParams) -> str:
     return preset if isinstance(preset, str) else preset.name
 
 
-def _training_table(spec, result, others, store, executor) -> dict:
+def _training_table(spec, result, others, session: Session) -> dict:
     table = {"result": dataclasses.asdict(result.scores[result.best_index]),
              "before": dataclasses.asdict(result.scores[0])}
     for label, design in others:
-        study = _open(store, spec, f"train-{label}", "tune-training", design)
-        rows, _ = run_keyed(executor, store, study, evaluate_model, spec,
-                            _model_tasks(spec, 0, design),
-                            lambda row, task: _same_design(spec, row, task))
+        study = _open(session, spec, f"train-{label}", "tune-training", design)
+        rows, _ = _evaluate(session, study, spec, _model_tasks(spec, 0, design))
         table[label] = dataclasses.asdict(score(spec, rows))
     return table
 
 
-def _open(store, spec: TuneSpec, study: str, kind: str, design: Design | None = None,
-          extra: str = "") -> str:
-    """Open ``study`` for ``spec`` (and ``design``), refusing a store that holds another."""
-    import json
+def _evaluate(session: Session, study: str, spec: TuneSpec, tasks: Sequence) -> tuple:
+    return session.evaluate(study, evaluate_model, spec, tasks,
+                            lambda row, task: _same_design(spec, row, task))
 
-    # the budget is left out: a larger budget continues the same sequence of candidates
-    # (CMA-ES is told the same costs), so a tune can be extended in its store
-    text = "\n".join(line for line in spec.to_toml().splitlines()
-                     if not line.startswith("budget = ")) + "\n"
+
+def _open(session: Session, spec: TuneSpec, study: str, kind: str,
+          design: Design | None = None, validation_seed: int | None = None) -> str:
+    """Open ``study`` for ``spec`` (and ``design``, its validation seed) in the session's
+    store, refusing a store that holds another (:func:`hfvctl.studies.engine.open_study`).
+    The budget is left out of the comparison: a larger budget continues the same sequence
+    of candidates (CMA-ES is told the same costs), so a tune can be extended in its
+    store."""
+    data = spec.to_dict()
     if design is not None:
-        text += "\n# design " + json.dumps(design_to_dict(design), sort_keys=True) + "\n"
-    text += extra
-    have = store.study_spec(study)
-    if have is not None and have[1] != text:
-        raise ValueError(f"the store's study {study!r} holds another {kind}; use another --out "
-                         "or remove it")
-    store.open_study(study, kind, text, spec.columns(), __version__)
-    return study
+        data["design"] = design_to_dict(design)
+    if validation_seed is not None:
+        data["validation_seed"] = int(validation_seed)
+    return session.open(study, kind, spec_toml("tune", data, spec.run), spec.columns(),
+                        ignore=("budget",))
 
 
-def validate(spec: TuneSpec, design: Design, n: int, seed: int, store,
-             executor: Executor, study: str) -> Scores:
+def validate(spec: TuneSpec, design: Design, n: int, seed: int, session: Session,
+             study: str) -> Scores:
     """``design`` on samples 0 … n − 1 of ``seed`` (run i of ``hfvctl campaign --seed
-    SEED`` at the tune's level, case and controller), scored like a candidate."""
+    SEED`` at the tune's level, case and controller), scored like a candidate, as
+    ``study`` in ``session``'s store (:class:`hfvctl.studies.engine.Session`)."""
     if n < 1:
         raise ValueError(f"validation needs n >= 1 samples, got {n}")
-    _open(store, spec, study, "tune-validation", design, f"# validation seed {seed}\n")
-    tasks = [(i, -1, design, seed, i, i, "held-out", drawn_variates(spec.dispersion, seed, i))
-             for i in range(n)]
-    rows, _ = run_keyed(executor, store, study, evaluate_model, spec, tasks,
-                        lambda row, task: _same_design(spec, row, task))
+    _open(session, spec, study, "tune-validation", design, seed)
+    tasks = [(i, -1, design, seed, i, i, "held-out",
+              spec.dispersion.draw(sample_generator(seed, i))) for i in range(n)]
+    rows, _ = _evaluate(session, study, spec, tasks)
     return score(spec, rows)
 
 

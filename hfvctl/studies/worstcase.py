@@ -39,23 +39,23 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
+from typing import ClassVar
 
 import numpy as np
 
-from hfvctl import __version__, _toml
+from hfvctl import _toml
 from hfvctl.blocks.actuators import ACTUATOR_CASES
-from hfvctl.blocks.controllers import ControllerParams
-from hfvctl.sim.disturbances import Disturbances
-from hfvctl.sim.integrate import SolverSettings
-from hfvctl.studies.campaign import CampaignSpec, Executor, run_keyed, sample_record, spec_toml
+from hfvctl.studies.campaign import CampaignSpec, variate_record
 from hfvctl.studies.dispersions import (
     BOUC_WEN_FIELDS,
     DEADZONE_FIELDS,
-    DispersionSpec,
-    parse_dispersion,
+    sample_generator,
     spec_at_level,
 )
+from hfvctl.studies.engine import Session
+from hfvctl.studies.executor import Executor
 from hfvctl.studies.requirements import Requirement, parse_requirements
+from hfvctl.studies.settings import KeyedStudy, RunSettings, with_run_settings
 
 __all__ = ["SearchSpec", "SearchResult", "search", "margin", "OPTIMISERS", "evaluate",
            "worst_sample_files"]
@@ -69,9 +69,12 @@ SCREENS = ("corners", "mixed", "lhs")
 _AT_BOUND = 0.999  # |z| / support at or beyond this: the field sits at a bound
 
 
+@with_run_settings()
 @dataclass(frozen=True)
-class SearchSpec:
+class SearchSpec(KeyedStudy):
     """What a worst-case search runs. Every field is data (it is stored with the search)."""
+
+    KIND: ClassVar[str] = "worst-case search"
 
     requirements: tuple[str, ...]
     """Requirements (:func:`hfvctl.studies.requirements.parse_requirement`); the search minimises
@@ -84,20 +87,6 @@ class SearchSpec:
     """Actuator case."""
     controller: str = "aatc"
     """Controller (``aatc``, ``catc``, ``lqr``)."""
-    preset: str | ControllerParams = "tuned"
-    """Controller preset: a name or a design (a preset file's contents)."""
-    dispersion: DispersionSpec | str = "10%"
-    """The uncertainty box: a spec, a level such as ``"20%"`` or a TOML path."""
-    disturbances: Disturbances | None = None
-    """Disturbance profiles."""
-    t_final: float = 200.0
-    """Horizon [s]."""
-    sample_rate: float = 20.0
-    """Output samples per second [Hz]."""
-    solver: SolverSettings = field(default_factory=SolverSettings)
-    """Integrator settings."""
-    design_model: str = "nominal"
-    """``nominal`` or ``truth`` (as :class:`hfvctl.studies.campaign.CampaignSpec`)."""
     optimiser: str = "cma"
     """One of :data:`OPTIMISERS`."""
     screening: int | None = None
@@ -112,6 +101,10 @@ class SearchSpec:
     stop_on_violation: bool = False
     """End the search after the batch in which a violation is found (falsification: the
     number of simulations to the first counterexample)."""
+    run: RunSettings = field(default_factory=RunSettings)
+    """What every evaluation shares (:class:`hfvctl.studies.settings.RunSettings`; its
+    dispersion is the uncertainty box); each setting is also a keyword and an
+    attribute."""
 
     def __post_init__(self) -> None:
         for name, low in (("budget", 1), ("seed", 0)):
@@ -127,8 +120,6 @@ class SearchSpec:
         if self.optimiser not in OPTIMISERS:
             raise ValueError(f"unknown optimiser {self.optimiser!r}; expected one of "
                              f"{OPTIMISERS}")
-        if isinstance(self.dispersion, str):
-            object.__setattr__(self, "dispersion", parse_dispersion(self.dispersion))
         if self.screen not in SCREENS:
             raise ValueError(f"unknown screen {self.screen!r}; expected one of {SCREENS}")
         if not (isinstance(self.sigma0, (int, float)) and 0.0 < self.sigma0 <= 2.0):
@@ -149,10 +140,7 @@ class SearchSpec:
         """The campaign whose task ``(i, case, controller)`` is evaluation i (its scenario,
         noise seed and row), on the candidate's sample instead of draw i."""
         return CampaignSpec(n=self.budget, seed=self.seed, cases=(self.case,),
-                            controllers=(self.controller,), preset=self.preset,
-                            dispersion=self.dispersion, disturbances=self.disturbances,
-                            t_final=self.t_final, sample_rate=self.sample_rate,
-                            solver=self.solver, design_model=self.design_model)
+                            controllers=(self.controller,), run=self.run)
 
     @cached_property
     def reqs(self) -> tuple[Requirement, ...]:
@@ -189,23 +177,12 @@ class SearchSpec:
 
     def to_dict(self) -> dict:
         """Plain data: the campaign fields, the requirements, budget and optimiser."""
-        d = self.campaign.to_dict()
-        for k in ("n", "cases", "controllers"):
-            d.pop(k)
+        d = {"seed": self.seed, **self.run.to_dict()}
         d.update(requirements=list(self.requirements), budget=self.budget,
                  case=self.case, controller=self.controller, optimiser=self.optimiser,
                  screening=self.n_screening, screen=self.screen, sigma0=self.sigma0,
                  stop_on_violation=self.stop_on_violation)
         return d
-
-    def to_toml(self) -> str:
-        """The search as TOML (what its store holds, to recognise it on a rerun)."""
-        return spec_toml("worst-case search", self.to_dict(), self.dispersion,
-                         self.disturbances)
-
-    def task_index(self, task) -> int:
-        """An evaluation's key (its index)."""
-        return int(task[0])
 
     def columns(self) -> dict[str, str]:
         """Columns of an evaluation row: the campaign row's, then ``phase``, the variates
@@ -222,16 +199,12 @@ def evaluate(spec: SearchSpec, task: tuple[int, tuple[float, ...], str]) -> dict
     """Run evaluation ``task = (index, z, phase)``: a campaign record whose row also holds
     the variates, the phase and the robustness. What a worker executes."""
     index, z, phase = task
-    sample = spec.dispersion.sample_at(z, actuator_case=spec.case)
-    record = sample_record(spec.campaign, (index, spec.case, spec.controller), sample)
+    record, rhos = variate_record(spec.campaign, (index, spec.case, spec.controller), z,
+                                  spec.reqs, index)
     row = record["row"]
-    rhos = [r.robustness(row) for r in spec.reqs]
     row["phase"] = phase
     row.update({f"z.{d.field}": float(v) for d, v in zip(spec.dispersion.dispersions, z)})
     row["rho"] = min(rhos)
-    row.update({f"rho_{k}": v for k, v in enumerate(rhos, start=1)})
-    record["history"] = {}
-    record["index"] = index
     return record
 
 
@@ -332,9 +305,9 @@ class _Evaluator:
     """Evaluations in order: a batch of normalised points → ρ, from the store where it has
     them (a rerun), else through the executor; each record committed as it arrives."""
 
-    def __init__(self, spec: SearchSpec, store, study: str, executor: Executor,
+    def __init__(self, spec: SearchSpec, session: Session, study: str,
                  progress: Callable[[int, int, float | None], None] | None) -> None:
-        self.spec, self.store, self.study, self.executor = spec, store, study, executor
+        self.spec, self.session, self.study = spec, session, study
         self.progress = progress
         self.rows: list[dict] = []
         self.ran = 0
@@ -378,8 +351,7 @@ class _Evaluator:
             counted[0] += 1
 
         counted = [1]
-        rows, ran = run_keyed(self.executor, self.store, self.study, evaluate, self.spec,
-                              tasks, check, on_row)
+        rows, ran = self.session.evaluate(self.study, evaluate, self.spec, tasks, check, on_row)
         self.ran += ran
         self.rows += rows
         if self.progress is not None:
@@ -443,7 +415,7 @@ def search(spec: SearchSpec, out: str | os.PathLike[str], workers: int = 1,
         Directory of the store (created). A rerun resumes: stored evaluations are
         replayed, the missing ones run.
     workers, scheduler
-        As :func:`hfvctl.studies.campaign.execute`: serial, a process pool, or Dask.
+        As :func:`hfvctl.studies.executor.execute`: serial, a process pool, or Dask.
     study : str
         The study's name in the store (several searches can share one store).
     progress : callable, optional
@@ -456,47 +428,24 @@ def search(spec: SearchSpec, out: str | os.PathLike[str], workers: int = 1,
     -------
     SearchResult
     """
-    from hfvctl.studies.store import Store
-
-    store = Store(Path(out) / "store.sqlite")
-    own = executor is None
-    try:
-        have = store.study_spec(study)
-        if have is not None and have[1] != spec.to_toml():
-            raise ValueError(f"{out} holds a different search under {study!r}; use another "
-                             "--out or remove it")
-        store.open_study(study, "worstcase", spec.to_toml(), spec.columns(), __version__)
-        if own:
-            executor = Executor(workers, scheduler)
-        try:
-            ev = _Evaluator(spec, store, study, executor, progress)
-            if spec.optimiser == "random":
-                # the campaign's own draws: the Monte Carlo a search is compared with
-                ev(None, "random", variates=[_drawn_variates(spec, i)
-                                             for i in range(spec.budget)])
-            elif not spec.active_fields():  # a box of zero width: one model to run
-                ev([np.zeros(0)], "nominal")
-            else:
-                ev(_screening_points(spec, spec.n_screening),
-                   ["nominal"] + ["screening"] * (spec.n_screening - 1))
-                if ev.remaining > 0:
-                    (_run_cma if spec.optimiser == "cma" else _run_de)(spec, ev)
-                if ev.remaining > 0:  # a one-field box, or an optimiser that stopped early
-                    rng = np.random.default_rng([spec.seed, 2])
-                    ev(list(2.0 * rng.random((ev.remaining, len(ev._pos))) - 1.0), "random")
-        finally:
-            if own:
-                executor.close()
-        return SearchResult(spec, ev.rows, ev.ran)
-    finally:
-        store.close()
-
-
-def _drawn_variates(spec: SearchSpec, index: int) -> tuple[float, ...]:
-    from hfvctl.studies.dispersions import sample_generator
-
-    rng = sample_generator(spec.seed, index)
-    return tuple(d.draw(rng) for d in spec.dispersion.dispersions)
+    with Session(out, executor, workers, scheduler) as session:
+        study = session.open(study, "worstcase", spec.to_toml(), spec.columns())
+        ev = _Evaluator(spec, session, study, progress)
+        if spec.optimiser == "random":
+            # the campaign's own draws: the Monte Carlo a search is compared with
+            ev(None, "random", variates=[spec.dispersion.draw(sample_generator(spec.seed, i))
+                                         for i in range(spec.budget)])
+        elif not spec.active_fields():  # a box of zero width: one model to run
+            ev([np.zeros(0)], "nominal")
+        else:
+            ev(_screening_points(spec, spec.n_screening),
+               ["nominal"] + ["screening"] * (spec.n_screening - 1))
+            if ev.remaining > 0:
+                (_run_cma if spec.optimiser == "cma" else _run_de)(spec, ev)
+            if ev.remaining > 0:  # a one-field box, or an optimiser that stopped early
+                rng = np.random.default_rng([spec.seed, 2])
+                ev(list(2.0 * rng.random((ev.remaining, len(ev._pos))) - 1.0), "random")
+    return SearchResult(spec, ev.rows, ev.ran)
 
 
 def margin(spec: SearchSpec, levels: Sequence[float], out: str | os.PathLike[str],

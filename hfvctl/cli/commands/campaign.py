@@ -17,6 +17,7 @@ from hfvctl.cli.options import (
     _solver,
     _write_json,
     add_controller_kwarg,
+    executor_options,
     run_options,
 )
 
@@ -198,11 +199,7 @@ def add_parser(sub) -> None:
     sp.add_argument("--sweep", metavar="LEVELS", help="levels in percent, e.g. 0,5,10,20")
     sp.add_argument("--disturbance", metavar="FILE", help="disturbance profiles (TOML)")
     sp.add_argument("--design-model", choices=["nominal", "truth"], default="nominal")
-    sp.add_argument("--workers", type=int, default=None,
-                    help="worker processes of the local pool or local Dask cluster (default "
-                         "min(2, CPUs); 1: serial)")
-    sp.add_argument("--scheduler", metavar="ADDRESS|FILE|local",
-                    help="run on Dask: 'local' starts a scheduler and workers on 127.0.0.1")
+    executor_options(sp, "worker processes of the local pool or local Dask cluster")
     sp.add_argument("--batch", type=int, default=None,
                     help="tasks per submission to a worker (default: 1, or enough for at "
                          "most 10 000 submissions)")

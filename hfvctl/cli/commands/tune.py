@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 
 from hfvctl.cli.commands import COMMANDS
-from hfvctl.cli.options import CASE_NAMES, run_options, workers_of
+from hfvctl.cli.options import CASE_NAMES, executor_options, run_options, workers_of
 
 __all__ = ["add_parser", "cmd_tune"]
 
@@ -68,10 +68,7 @@ def add_parser(sub) -> None:
                     help="their seed (default --seed + 1)")
     sp.add_argument("--compare", action="append", metavar="NAME|FILE.toml", default=[],
                     help="another preset scored on the same models; repeat")
-    sp.add_argument("--workers", type=int, default=None,
-                    help="worker processes (default min(2, CPUs); 1: serial)")
-    sp.add_argument("--scheduler", metavar="ADDRESS|FILE|local",
-                    help="run on Dask: 'local' starts a scheduler and workers on 127.0.0.1")
+    executor_options(sp)
     sp.set_defaults(func=cmd_tune)
 
 

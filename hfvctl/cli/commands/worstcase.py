@@ -10,7 +10,7 @@ import sys
 from pathlib import Path
 
 from hfvctl.cli.commands import COMMANDS
-from hfvctl.cli.options import CASE_NAMES, run_options, workers_of
+from hfvctl.cli.options import CASE_NAMES, executor_options, run_options, workers_of
 
 __all__ = ["add_parser", "cmd_worstcase"]
 
@@ -44,10 +44,7 @@ def add_parser(sub) -> None:
                          "found (budget per level); replaces --dispersion")
     sp.add_argument("--no-monte-carlo", action="store_true",
                     help="skip the Monte Carlo of the same budget the figure compares with")
-    sp.add_argument("--workers", type=int, default=None,
-                    help="worker processes (default min(2, CPUs); 1: serial)")
-    sp.add_argument("--scheduler", metavar="ADDRESS|FILE|local",
-                    help="run on Dask: 'local' starts a scheduler and workers on 127.0.0.1")
+    executor_options(sp)
     sp.set_defaults(func=cmd_worstcase)
 
 
