@@ -56,6 +56,7 @@ __all__ = [
     "case_actuators",
 ]
 
+#: The paper's actuator cases: no nonlinearity, dead-zone, Bouc–Wen hysteresis.
 ACTUATOR_CASES = ("ideal", "deadzone", "hysteresis")
 _SIGNALS = ("Phi", "delta_e")
 
@@ -92,7 +93,7 @@ class DeadZoneParams:
 class BoucWenParams:
     """Bouc–Wen hysteresis, Eq. (4) in its standard form (SPEC 3).
 
-    v = a b u + (1 − a) b ℓ,  ℓ̇ = u̇ − c |u̇| |ℓ|^(n−1) ℓ − ω u̇ |ℓ|^n.
+    ``v = a b u + (1 − a) b ℓ``,  ``ℓ̇ = u̇ − c |u̇| |ℓ|^(n−1) ℓ − ω u̇ |ℓ|^n``.
     """
 
     a: float = 0.5
@@ -157,6 +158,7 @@ CASE2_HYSTERESIS = {
 }
 #: The paper's Fig. 1 settings.
 FIG1_DEADZONE = DeadZoneParams(u_a=0.1, u_b=-0.1, k_r=10 / 9, k_l=10 / 9)
+#: The paper's Fig. 1 Bouc–Wen settings.
 FIG1_BOUC_WEN = BoucWenParams(a=1 / 3, b=3.0, c=1.0, omega=0.5, n=1.0)
 
 
@@ -166,7 +168,7 @@ def deadzone(u, u_a, u_b, k_r, k_l):
 
 
 def bouc_wen_ell_rate(u_dot, ell, c, omega, n):
-    """ℓ̇ = u̇ − c |u̇| |ℓ|^(n−1) ℓ − ω u̇ |ℓ|^n (standard Bouc–Wen, SPEC 3)."""
+    """``ℓ̇ = u̇ − c |u̇| |ℓ|^(n−1) ℓ − ω u̇ |ℓ|^n`` (standard Bouc–Wen, SPEC 3)."""
     abs_ell = np.abs(ell)
     return u_dot - c * np.abs(u_dot) * abs_ell ** (n - 1.0) * ell - omega * u_dot * abs_ell ** n
 
@@ -388,6 +390,7 @@ def case_actuators(case: str, limits: dict[str, ActuatorLimits] | None = None,
 
 #: The dead-zone and Bouc–Wen fields an override (a dispersed sample) may replace.
 DEADZONE_FIELDS = ("u_a", "u_b", "k_r", "k_l")
+#: The Bouc–Wen fields an override may replace.
 BOUC_WEN_FIELDS = ("a", "b", "c", "omega")
 
 

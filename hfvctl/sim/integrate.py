@@ -53,8 +53,11 @@ __all__ = ["SolverSettings", "OdeProblem", "CompiledProblem", "Integration", "in
            "CVODE_METHODS", "SCIPY_METHODS", "RTOL_RANGE", "LARGE_STATES", "cvode_available",
            "SolverFallbackWarning", "fd_jacobian"]
 
+#: SUNDIALS CVODES methods (the compiled engine's integrators).
 CVODE_METHODS = ("CVODE-Adams", "CVODE-BDF")
+#: scipy.integrate.solve_ivp methods (the interconnect backend's).
 SCIPY_METHODS = ("LSODA", "BDF", "Radau", "RK45", "DOP853", "RK23")
+#: Every integration method a SolverSettings accepts.
 METHODS = CVODE_METHODS + SCIPY_METHODS
 _IMPLICIT = ("LSODA", "BDF", "Radau")
 #: Closed-loop states measured in ft or ft/s: they get ``atol_large`` (SPEC 5.3).

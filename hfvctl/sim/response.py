@@ -50,7 +50,9 @@ except ImportError:  # pragma: no cover - the names python-control 0.10 accepts
 #: (``solve_ivp``'s RK45 at rtol 1e-3, atol 1e-6) differ from a converged answer in the third
 #: digit on its own examples; CVODES at these costs little more.
 DEFAULT_METHOD = "CVODE-Adams"
+#: Relative tolerance of the drop-in input_output_response by default.
 DEFAULT_RTOL = 1e-6
+#: Absolute tolerance of the drop-in input_output_response by default.
 DEFAULT_ATOL = 1e-9
 
 # solve_ivp keywords the compiled engine honours, and those it cannot (python-control runs)

@@ -62,6 +62,7 @@ from hfvctl.sim.tracing import UntraceableWarning
 __all__ = ["SolverSettings", "Envelope", "Scenario", "SimulationResult", "run", "BACKENDS",
            "METHODS", "SimulationDiverged", "UntraceableWarning", "MAX_SAMPLES"]
 
+#: ``compiled``: traced into CasADi, CVODES; ``interconnect``: python-control and scipy.
 BACKENDS = ("compiled", "interconnect")
 #: Old backend names still accepted, and what they mean now.
 BACKEND_ALIASES = {"fast": "compiled"}

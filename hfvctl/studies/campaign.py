@@ -68,14 +68,14 @@ __all__ = ["CampaignSpec", "CampaignStore", "run_record", "run_campaign",
            "summarize", "summarize_store", "summary_table", "read_rows", "finish", "ROW_COLUMNS",
            "sample_record", "variate_record", "result_row", "ACCURATE_E_V", "HISTORY_RUNS"]
 
-#: |e_V(t_final)| at or below this [ft/s], with no chattering, counts as accurate tracking.
+#: ``|e_V(t_final)|`` at or below this [ft/s], with no chattering, counts as accurate tracking.
 ACCURATE_E_V = 1e-3
 #: The fixed columns of ``runs.csv`` (then the SPEC 10 figures, then ``param.*``).
 ROW_COLUMNS = ("run", "case", "controller", "status", "diverged_at", "e_V_final", "e_h_final",
                "max_abs_e_V_after_20s", "max_abs_e_h_after_20s")
 _HISTORY_RATE = 1.0  # Hz of the |e_V|, |e_h| histories kept for the band figures
 _RMS_WINDOW = 50.0  # s, width of the rms_e_V_* / rms_e_h_* windows
-#: Runs ``0 .. HISTORY_RUNS - 1`` keep their |e_V|, |e_h| histories in the store: the band
+#: Runs 0 to ``HISTORY_RUNS - 1`` keep their ``|e_V|``, ``|e_h|`` histories in the store: the band
 #: figures' per-time quantiles come from this bounded, unbiased subset (runs are i.i.d.).
 HISTORY_RUNS = 1000
 #: The study name of a campaign in its store.

@@ -106,13 +106,16 @@ __all__ = [
     "field_names",
 ]
 
+#: Distributions of a variate: uniform on ±1, normal truncated at ±3.
 DISTRIBUTIONS = ("uniform", "normal")
+#: How a variate moves a field: nominal·(1 + spread·z) or nominal + spread·z.
 MODES = ("relative", "absolute")
 #: Normal variates are truncated at ±NORMAL_TRUNCATION σ (by resampling).
 NORMAL_TRUNCATION = 3.0
 #: SPEC 9 aero group, in the order they are drawn.
 AERO_FIELDS = ("CL_a", "CL_de", "CL_0", "CD_a2", "CD_a", "CD_de2", "CD_de", "CD_0",
                "CM_a2", "CM_a", "CM_0", "c_e")
+#: The actuated signals whose fields a dispersion may name (``Phi.u_a``, ...).
 ACTUATOR_SIGNALS = ("Phi", "delta_e")
 
 _PARAM_FIELDS = HFVParams.numeric_names()

@@ -170,7 +170,7 @@ def figure_states_controls(results: dict, case: str):
 
 
 def figure_error_summary(results: dict):
-    """|e_V| and |e_h| on log axes for every case and controller.
+    """``|e_V|`` and ``|e_h|`` on log axes for every case and controller.
 
     ``results`` is ``{case: {controller: SimulationResult}}``. Accurate
     tracking shows as an error that keeps falling on the log axis.
@@ -211,7 +211,7 @@ def error_bands(records: list[dict], case: str, controller: str, signal: str):
 
 def plot_error_band(ax, records: list[dict], case: str, signal: str,
                     controllers=("aatc", "catc")):
-    """Median and 5-95 % band of |e|(t) per controller, log axis."""
+    """Median and 5-95 % band of ``|e|(t)`` per controller, log axis."""
     for k in controllers:
         band = error_bands(records, case, k, signal)
         if band is None:
