@@ -68,8 +68,9 @@ NOTEBOOKS = ROOT / "notebooks"
 EXECUTED = os.environ.get("HFVCTL_EXECUTED_NOTEBOOKS")
 
 
-def _copy_notebooks() -> str:
-    """Put the notebooks where Sphinx reads them; the execution mode that fits."""
+def _copy_notebooks() -> list[str]:
+    """Put the notebooks where Sphinx reads them; the patterns not to execute (the
+    copies the notebook tests executed)."""
     target = DOCS / "notebooks"
     target.mkdir(exist_ok=True)
     executed = Path(EXECUTED) if EXECUTED else None
@@ -78,11 +79,12 @@ def _copy_notebooks() -> str:
         dest = target / nb.name
         if not dest.exists() or dest.read_bytes() != source.read_bytes():
             shutil.copyfile(source, dest)
-    # executed copies keep their outputs ("auto" runs only a notebook without them)
-    return "auto" if executed else "cache"
+    # executed copies are shown as the tests left them; every other page runs (cached)
+    return ["notebooks/*"] if executed else []
 
 
-nb_execution_mode = _copy_notebooks()
+nb_execution_excludepatterns = _copy_notebooks()
+nb_execution_mode = "cache"
 nb_execution_cache_path = str(DOCS / ".jupyter_cache")
 nb_execution_timeout = 900
 nb_execution_raise_on_error = True

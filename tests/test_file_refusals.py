@@ -173,3 +173,69 @@ def test_a_scheduler_nobody_answers_at_is_refused_at_once_and_nothing_is_written
                               "--scheduler", f"127.0.0.1:{port}", "--out", out]))
     assert time.monotonic() - t0 < 5
     assert f"no scheduler answers at 127.0.0.1:{port}" in line and not out.exists()
+
+
+@pytest.mark.parametrize("command", [_CAMPAIGN, ["worstcase", "--require", "envelope",
+                                                 "--budget", "2", "--t-final", "0.5"]])
+def test_a_scheduler_that_accepts_but_never_answers_is_refused_within_5_s(tmp_path, command):
+    import socket
+    import threading
+    import time
+
+    server = socket.socket()   # accepts every connection on loopback and says nothing
+    server.bind(("127.0.0.1", 0))
+    server.listen(8)
+    port = server.getsockname()[1]
+    held = []
+    threading.Thread(target=lambda: [held.append(server.accept()) for _ in range(8)],
+                     daemon=True).start()
+    out = tmp_path / "c"
+    try:
+        t0 = time.monotonic()
+        line = _one_line(run_cli([*[a for a in command if a not in ("--workers", "1")],
+                                  "--scheduler", f"127.0.0.1:{port}", "--out", out]))
+        took = time.monotonic() - t0
+    finally:
+        server.close()
+    assert took < 5, took
+    assert "does not answer Dask's handshake" in line and not out.exists()
+
+
+def _read_only(path):
+    """Make ``path`` unwritable even for root (the immutable flag; chmod elsewhere)."""
+    import contextlib
+    import os
+    import subprocess
+
+    @contextlib.contextmanager
+    def guard():
+        if os.geteuid() == 0:
+            subprocess.run(["chattr", "+i", str(path)], check=True)
+            try:
+                yield
+            finally:
+                subprocess.run(["chattr", "-i", str(path)], check=True)
+        else:
+            mode = path.stat().st_mode
+            path.chmod(0o555)
+            try:
+                yield
+            finally:
+                path.chmod(mode)
+
+    return guard()
+
+
+@pytest.mark.parametrize("command", [_CAMPAIGN, ["worstcase", "--require", "envelope",
+                                                 "--budget", "2", "--t-final", "0.5"]])
+def test_a_read_only_out_is_refused_before_any_run(tmp_path, command):
+    import os
+
+    out = tmp_path / "ro"
+    out.mkdir()
+    with _read_only(out):
+        assert not os.access(out, os.W_OK)   # the premise: nobody may write here
+        res = run_cli([*command, "--out", out])
+        line = _one_line(res)
+    assert f"--out {str(out)!r}" in line and "is not writable" in line
+    assert list(out.iterdir()) == [] and res.stdout == ""

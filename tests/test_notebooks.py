@@ -109,6 +109,7 @@ def executed(kernel_name, tmp_path_factory):
                     cache[name] = exc
                 else:
                     cache[name] = _report(nb)
+                    _keep_executed(nb, name)
         result = cache[name]
         if isinstance(result, Exception):
             raise result
@@ -118,6 +119,21 @@ def executed(kernel_name, tmp_path_factory):
         return result
 
     return execute
+
+
+def _keep_executed(nb, name: str) -> None:
+    """Leave the executed notebook (without the report cell) where the documentation build
+    reads it, when ``HFVCTL_EXECUTED_NOTEBOOKS`` names a directory (``.ci/run``): each
+    notebook then runs once per CI run. Written whole (temporary file, then rename)."""
+    target = os.environ.get("HFVCTL_EXECUTED_NOTEBOOKS")
+    if not target:
+        return
+    out = nbformat.from_dict(nb)
+    out.cells = out.cells[:-1]
+    Path(target).mkdir(parents=True, exist_ok=True)
+    tmp = Path(target) / f".{name}.tmp"
+    nbformat.write(out, tmp)
+    os.replace(tmp, Path(target) / name)
 
 
 def _report(nb) -> dict:

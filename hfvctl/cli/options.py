@@ -222,7 +222,9 @@ SCHEDULER_TIMEOUT = 3.0
 
 def check_scheduler(scheduler: str, timeout: float = SCHEDULER_TIMEOUT) -> None:
     """Refuse a Dask scheduler nobody answers at, before any work (and any file) is made:
-    one TCP connection to its address (a scheduler file's ``address``), ``timeout`` s."""
+    one TCP connection to its address (a scheduler file's ``address``), then Dask's own
+    handshake (a port that accepts but does not answer as a scheduler would otherwise
+    hold the client for tens of seconds), ``timeout`` s each."""
     import socket
     from urllib.parse import urlsplit
 
@@ -247,6 +249,31 @@ def check_scheduler(scheduler: str, timeout: float = SCHEDULER_TIMEOUT) -> None:
         raise ValueError(f"--scheduler {scheduler!r}: no scheduler answers at {host}:{port} "
                          f"within {timeout:g} s ({exc.strerror or exc}); nothing was run or "
                          "written") from None
+    if not _dask_handshake(f"{parts.scheme or 'tcp'}://{host}:{port}", timeout):
+        raise ValueError(f"--scheduler {scheduler!r}: no scheduler answers at {host}:{port} "
+                         f"within {timeout:g} s (it accepts connections but does not answer "
+                         "Dask's handshake); nothing was run or written")
+
+
+def _dask_handshake(address: str, timeout: float) -> bool:
+    """Whether ``address`` completes Dask's comm handshake within ``timeout`` s."""
+    import asyncio
+
+    from distributed.comm import connect
+    from distributed.security import Security
+
+    # TLS and other settings from Dask's configuration, as the client will use them
+    args = Security().get_connection_args("client")
+
+    async def probe() -> bool:
+        try:
+            comm = await asyncio.wait_for(connect(address, timeout=timeout, **args), timeout)
+        except Exception:  # refused, timed out, closed, not Dask: not a scheduler to use
+            return False
+        await comm.close()
+        return True
+
+    return asyncio.run(probe())
 
 
 def check_out(out) -> None:

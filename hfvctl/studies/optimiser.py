@@ -8,6 +8,8 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
+__all__ = ["ask_tell"]
+
 
 def ask_tell(x0: np.ndarray, sigma0: float, bounds: tuple[float, float], seed: int,
              evaluate: Callable[[list[np.ndarray]], Sequence[float]],
