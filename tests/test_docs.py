@@ -106,3 +106,29 @@ def test_every_templated_number_resolves(page):
         rendered = env.from_string("{{" + m.group(1) + "}}").render(results=results,
                                                                     version="x")
         assert rendered.strip(), f"{page}: {{{{{m.group(1)}}}}} renders empty"
+
+
+def test_the_comparison_the_docs_show_is_what_compare_gives_today(tmp_path):
+    """The reproduction page's table (``analysis/results/comparison.json``) against a fresh
+    ``hfvctl compare`` with the same flags: a change that moves the results must re-record
+    them (``python analysis/record_comparison.py``). Deterministic runs; 1e-4 relative
+    leaves room for another CVODES build or BLAS, far below the table's 3 digits."""
+    sys.path.insert(0, str(ROOT / "analysis"))
+    try:
+        import record_comparison
+    finally:
+        sys.path.remove(str(ROOT / "analysis"))
+    from hfvctl.cli.main import main
+
+    recorded = json.loads(record_comparison.OUT.read_text())["table"]
+    assert main([*record_comparison.ARGV, "--out", str(tmp_path)]) == 0
+    fresh = json.loads((tmp_path / "metrics.json").read_text())
+    for case, by in recorded.items():
+        for controller, row in by.items():
+            now = record_comparison._row(fresh[case][controller])
+            for key, value in now.items():
+                if isinstance(value, float):
+                    assert value == pytest.approx(row[key], rel=1e-4, abs=1e-9), \
+                        (case, controller, key)
+                else:
+                    assert value == row[key], (case, controller, key)
