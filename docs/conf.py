@@ -12,7 +12,7 @@ Build: ``python -m sphinx -W -b html docs OUTDIR`` (warnings are errors).
   substitutions: ``{{ results.tune_b.table }}``), the files the commands computing them
   write.
 * A build-finished check fails the build if a public name (a module's ``__all__`` in
-  ``model``, ``blocks``, ``loop``, ``sim``, ``studies``, or ``hfvctl``'s own) is not in
+  ``model``, ``blocks``, ``loop``, ``sim``, ``studies``, ``export``, or ``hfvctl``'s own) is not in
   the API reference.
 """
 
@@ -116,7 +116,7 @@ def public_names() -> dict[str, list[str]]:
     import pkgutil
 
     out = {"hfvctl": [n for n in hfvctl.__all__ if n != "__version__"]}
-    for layer in ("model", "blocks", "loop", "sim", "studies"):
+    for layer in ("model", "blocks", "loop", "sim", "studies", "export"):
         pkg = importlib.import_module(f"hfvctl.{layer}")
         for info in pkgutil.iter_modules(pkg.__path__):
             name = f"hfvctl.{layer}.{info.name}"

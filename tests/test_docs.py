@@ -26,7 +26,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 DOCS = ROOT / "docs"
-LAYERS = ("model", "blocks", "loop", "sim", "studies")
+LAYERS = ("model", "blocks", "loop", "sim", "studies", "export")
 
 
 @functools.cache

@@ -2,8 +2,8 @@
 cycle, counting imports inside functions too (they are dependencies all the same).
 
 Layers, bottom up: the private helpers (``_check``, ``_io``, ``_toml``), ``model``,
-``blocks``, ``loop``, ``sim``, ``studies``, ``cli``. Read from the source with ``ast``,
-so nothing is imported to check it.
+``blocks``, ``loop``, ``sim``, ``studies`` and ``export`` (side by side), ``cli``. Read
+from the source with ``ast``, so nothing is imported to check it.
 """
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ from pathlib import Path
 
 PACKAGE = Path(__file__).resolve().parents[1] / "hfvctl"
 LAYERS = {"_check": 0, "_io": 0, "_toml": 0, "model": 1, "blocks": 2, "loop": 3, "sim": 4,
-          "studies": 5, "cli": 6}
+          "studies": 5, "export": 5, "cli": 6}
 
 
 def _modules() -> dict[str, Path]:

@@ -22,6 +22,8 @@ COMMANDS = {
     "worstcase": "worst-case search over the uncertainty box",
     "tune": "tune a preset (or your factory's keyword arguments) against requirements over "
             "many models",
+    "export": "a controller and its reference filters as C code at a fixed rate, compiled "
+              "and checked",
 }
 
 
