@@ -183,6 +183,17 @@ def _escape_bars(app, what, name, obj, options, lines) -> None:
             literal_block, indent = True, depth
 
 
+def _check_notebooks(app, exception) -> None:
+    """Every notebook draws: its page must show the figures (executed, not blank)."""
+    if exception is not None or app.builder.name != "html":
+        return
+    blank = [nb.stem for nb in sorted(NOTEBOOKS.glob("*.ipynb"))
+             if "<img" not in (Path(app.outdir) / "notebooks" / f"{nb.stem}.html").read_text()]
+    if blank:
+        raise RuntimeError(f"notebook pages without a figure (not executed?): {blank}")
+
+
 def setup(app):
     app.connect("autodoc-process-docstring", _escape_bars, priority=400)
     app.connect("build-finished", _check_reference)
+    app.connect("build-finished", _check_notebooks)

@@ -1,7 +1,7 @@
 """The tutorial notebooks: stored without outputs, run top to bottom, agree with the CLI.
 
 * every notebook in ``notebooks/`` is committed with cleared outputs;
-* each one executes with nbclient (kernel ``python3``, ``MPLBACKEND=Agg``,
+* each one executes with nbclient (kernel ``python3``, matplotlib's inline backend,
   working directory a temporary one) without any cell raising (slow);
 * the key numbers notebooks 02 and 03 compute (their ``KEY_NUMBERS`` dict)
   equal what ``hfvctl trim/linearize/stability --json`` and
@@ -102,7 +102,8 @@ def executed(kernel_name, tmp_path_factory):
             client = NotebookClient(nb, kernel_name=kernel_name, timeout=CELL_TIMEOUT,
                                     resources={"metadata": {"path": str(workdir)}})
             with pytest.MonkeyPatch.context() as mp:
-                mp.setenv("MPLBACKEND", "Agg")  # the kernel inherits this environment
+                # the kernel inherits this environment: figures inline, as the docs show them
+                mp.setenv("MPLBACKEND", "module://matplotlib_inline.backend_inline")
                 try:
                     client.execute()
                 except Exception as exc:  # CellExecutionError, timeouts, dead kernel
