@@ -275,3 +275,12 @@ def test_the_exported_parameters_are_the_designs(exported):
     assert [float(f[3]) for f in fields[law.parameters.size:]] == law.initial_state[:-1].tolist()
     # and the library's defaults are those values, bit for bit
     assert np.ctypeslib.as_array(c.params).tolist() == [float(f[3]) for f in fields]
+
+
+def test_export_with_fmu_writes_an_fmu_fmpy_accepts(tmp_path):
+    from fmpy.validation import validate_fmu
+
+    out = tmp_path / "law"
+    res = run_cli(["export", "--controller", "lqr", "--rate", "100", "--fmu", "--out", out])
+    assert res.returncode == 0, res.stderr
+    assert validate_fmu(str(out / "hfv_law.fmu")) == []

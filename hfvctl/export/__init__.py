@@ -21,19 +21,25 @@ __all__ = ["build_export"]
 
 def build_export(out: str | os.PathLike[str], controller: str = "aatc",
                  preset="tuned", rate: float = 100.0, substeps: int | None = None,
-                 name: str = "hfv_law", params=None, controller_kwargs=None) -> list[Path]:
+                 name: str = "hfv_law", params=None, controller_kwargs=None,
+                 fmu: bool = False) -> list[Path]:
     """Export ``controller`` (``aatc``, ``catc``, ``lqr`` or ``MODULE:FUNCTION``) of
     ``preset`` at ``rate`` [Hz] into ``out``; returns the files written.
 
     Before anything is written the C is compiled (:data:`hfvctl.export.ccode.CFLAGS`) and
     its step compared with the CasADi step at the initial state and at 64 random points
     near it (relative 1e-12): a ``ValueError`` otherwise, or if no C compiler exists.
+    ``fmu``: also ``NAME.fmu`` (:func:`hfvctl.export.fmu.build_fmu`, FMPy needed).
     """
     from hfvctl.export.ccode import CLaw, c_compiler, compile_harness, compile_shared, write_c
     from hfvctl.export.discrete import discretise, flight_software, onboard_initial_state
     from hfvctl.loop.closedloop import ClosedLoopSpec
 
     c_compiler()  # refused before any work
+    if fmu:
+        from hfvctl.export.fmu import build_fmu, fmi_headers
+
+        fmi_headers()
     spec = ClosedLoopSpec(controller=controller, preset=preset, params=params,
                           controller_kwargs=controller_kwargs)
     sw = flight_software(spec)
@@ -48,6 +54,8 @@ def build_export(out: str | os.PathLike[str], controller: str = "aatc",
         if not worst <= 1e-12:
             raise ValueError(f"the compiled step differs from the traced one by {worst:.3g} "
                              "(relative): not exported")
+        if fmu:
+            files.append(build_fmu(law, Path(tmp) / f"{name}.fmu", name))
         out.mkdir(exist_ok=True)
         written = []
         for f in files:

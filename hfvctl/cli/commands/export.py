@@ -23,7 +23,8 @@ def cmd_export(args) -> int:
     check_out(args.out)
     written = build_export(args.out, controller=args.controller, preset=args.preset,
                            rate=args.rate, substeps=args.substeps, name=args.name,
-                           params=_params(args), controller_kwargs=_controller_kwargs(args))
+                           params=_params(args), controller_kwargs=_controller_kwargs(args),
+                           fmu=args.fmu)
     for path in written:
         print(f"wrote {path}")
     return 0
@@ -43,5 +44,7 @@ def add_parser(sub) -> None:
                     help="RK4 substeps per sample (default: substeps of at most 1 ms)")
     sp.add_argument("--name", default="hfv_law", help="C prefix of the files and functions")
     sp.add_argument("--params", help="vehicle parameter file of the design model (.toml)")
+    sp.add_argument("--fmu", action="store_true",
+                    help="also NAME.fmu: FMI 2.0 co-simulation, Linux 64-bit (needs FMPy)")
     sp.add_argument("--out", required=True, help="output directory")
     sp.set_defaults(func=cmd_export)

@@ -1,0 +1,181 @@
+"""The rate a law needs (issue 27, item 4, nominal part): software-in-the-loop runs of the
+exported C at 1000, 500, 200, 100, 50 and 25 Hz, against the continuous loop.
+
+For `robust`, `tuned`, the CATC of `robust` and the LQR, in the three actuator cases:
+the 200 s climb on the nominal model (``hfvctl.export.sil.sil_run``; the vehicle and
+actuators continuous, RK4 in 1 ms substeps; zero-order hold, and at 100 Hz also with one
+sample of computational delay). Per run, on the controller's sample instants: the final
+|e_V|, |e_h|, max |e_h| after 20 s, and the commands' burst figures after 20 s (jumps
+larger than SPEC 10's thresholds, 0.5° for δe_cmd and 0.01 for Φ_cmd; total variation
+per second). A rate *keeps* a law when, in every case, |e_V(200)| ≤ max(2 |e_V| of the
+continuous loop, 1e-4 ft/s), max |e_h| after 20 s ≤ 1.1 × the continuous loop's + 0.05 ft,
+and no command jumps. The lowest rate kept is reported per law; `tuned`'s error floor
+is reported as the slope of log |e_V(200)| against log(sample time).
+
+The step's cost: the median and 99.9th percentile of 10⁶ calls of the compiled C step
+(``robust`` at 100 Hz), timed by a C program with ``clock_gettime``, and the CasADi
+graph's operation count.
+
+    python analysis/sil_rates.py            # ≈ 6 min on one core
+
+Writes ``analysis/results/sil_rates.json``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import platform
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+OUT = ROOT / "analysis" / "results" / "sil_rates.json"
+RATES = (1000.0, 500.0, 200.0, 100.0, 50.0, 25.0)
+CASES = ("ideal", "deadzone", "hysteresis")
+LAWS = {"robust": dict(controller="aatc", preset="robust"),
+        "tuned": dict(controller="aatc", preset="tuned"),
+        "catc_robust": dict(controller="catc", preset="robust"),
+        "lqr": dict(controller="lqr", preset="tuned")}
+JUMP = {"Phi_cmd": 0.01, "delta_e_cmd": math.radians(0.5)}
+
+
+def _figures(t, e_V, e_h, cmds: dict) -> dict:
+    after = t >= 20.0
+    span = float(t[-1] - 20.0)
+    out = {"e_V_200": float(abs(e_V[-1])), "e_h_200": float(abs(e_h[-1])),
+           "max_e_h_after_20": float(np.max(np.abs(e_h[after])))}
+    for name, u in cmds.items():
+        d = np.diff(u[after])
+        out[f"{name}.jumps"] = int(np.sum(np.abs(d) > JUMP[name]))
+        out[f"{name}.total_variation_per_s"] = float(np.sum(np.abs(d)) / span)
+    return out
+
+
+def _continuous(law: dict, case: str) -> dict:
+    from hfvctl.sim.scenarios import Scenario, run
+
+    r = run(Scenario(case=case, t_final=200.0, sample_rate=100.0, **law))
+    return _figures(r.t, r["e_V"], r["e_h"], {k: r[k] for k in JUMP})
+
+
+def _sil(law: dict, case: str, rate: float, delay: bool = False) -> dict:
+    from hfvctl.export.sil import sil_run
+    from hfvctl.loop.closedloop import ClosedLoopSpec
+
+    t0 = time.perf_counter()
+    r = sil_run(ClosedLoopSpec(actuators=case, **law), rate=rate, t_final=200.0, delay=delay)
+    ok = bool(np.all(np.isfinite(r["V"])))
+    fig = _figures(r["t"], r["e_V"], r["e_h"], {k: r[k] for k in JUMP}) if ok else {}
+    return {"finite": ok, "wall_s": time.perf_counter() - t0, **fig}
+
+
+def _kept(run: dict, ref: dict) -> bool:
+    return (run.get("finite", False)
+            and run["e_V_200"] <= max(2 * ref["e_V_200"], 1e-4)
+            and run["max_e_h_after_20"] <= 1.1 * ref["max_e_h_after_20"] + 0.05
+            and all(run[f"{k}.jumps"] == 0 for k in JUMP))
+
+
+def _step_timing() -> dict:
+    from hfvctl.export.ccode import CFLAGS, c_compiler, write_c
+    from hfvctl.export.discrete import discretise, flight_software, onboard_initial_state
+    from hfvctl.loop.closedloop import ClosedLoopSpec
+
+    spec = ClosedLoopSpec(controller="aatc", preset="robust", actuators="hysteresis")
+    sw = flight_software(spec)
+    law = discretise(sw, 100.0, None, onboard_initial_state(spec, sw))
+    bench = r"""#define _POSIX_C_SOURCE 199309L
+#include <stdio.h>
+#include <stdlib.h>
+#include <time.h>
+#include "hfv_law.h"
+static int cmp(const void *a, const void *b) {
+    double x = *(const double *) a, y = *(const double *) b; return (x > y) - (x < y); }
+int main(void) {
+    enum { N = 1000000 };
+    static double ns[N];
+    hfv_law_state s; hfv_law_params p; double y[2];
+    double u[7] = {8000.0, 86000.0, 7700.0, 85000.0, 0.0, 0.0287, 0.0};
+    int i; struct timespec a, b;
+    hfv_law_default_params(&p); hfv_law_init(&s, &p);
+    for (i = 0; i < N; i++) {
+        clock_gettime(CLOCK_MONOTONIC, &a);
+        hfv_law_step(&s, u, y);
+        clock_gettime(CLOCK_MONOTONIC, &b);
+        ns[i] = (b.tv_sec - a.tv_sec) * 1e9 + (b.tv_nsec - a.tv_nsec);
+        if (i % 1000 == 999) hfv_law_init(&s, &p);
+    }
+    qsort(ns, N, sizeof ns[0], cmp);
+    printf("%.1f %.1f\n", ns[N / 2], ns[(int) (0.999 * N)]);
+    return y[0] != y[0];
+}
+"""
+    with tempfile.TemporaryDirectory() as d:
+        write_c(law, d)
+        (Path(d) / "bench.c").write_text(bench)
+        exe = Path(d) / "bench"
+        subprocess.run([c_compiler(), *CFLAGS, str(Path(d) / "bench.c"),
+                        str(Path(d) / "hfv_law.c"), "-o", str(exe), "-lm"], check=True)
+        med, p999 = map(float, subprocess.run([str(exe)], capture_output=True, text=True,
+                                              check=True).stdout.split())
+    return {"law": "robust AATC at 100 Hz (10 RK4 substeps)", "calls": 10**6,
+            "median_ns": med, "p99_9_ns": p999,
+            "operations": int(law.step.n_instructions()), "flags": list(CFLAGS)}
+
+
+def _slope(rows: dict) -> float:
+    rates = sorted(float(r) for r in rows if rows[r].get("finite"))
+    ts = np.log([1.0 / r for r in rates])
+    ev = np.log([max(rows[f"{r:g}"]["e_V_200"], 1e-300) for r in rates])
+    return float(np.polyfit(ts, ev, 1)[0])
+
+
+def main() -> int:
+    t0 = time.perf_counter()
+    results: dict = {"command": "python analysis/sil_rates.py", "date": time.strftime("%Y-%m-%d"),
+                     "machine": f"{platform.machine()} {os.cpu_count()} cores",
+                     "rates_hz": list(RATES), "criteria": {
+                         "e_V_200": "<= max(2 x continuous, 1e-4 ft/s)",
+                         "max_e_h_after_20": "<= 1.1 x continuous + 0.05 ft",
+                         "jumps": "none after 20 s (0.5 deg delta_e_cmd, 0.01 Phi_cmd)"},
+                     "laws": {}}
+    for name, law in LAWS.items():
+        entry = {"continuous": {}, "sil": {}, "delay_100hz": {}}
+        for case in CASES:
+            entry["continuous"][case] = _continuous(law, case)
+            entry["sil"][case] = {f"{r:g}": _sil(law, case, r) for r in RATES}
+            entry["delay_100hz"][case] = _sil(law, case, 100.0, delay=True)
+            print(f"[{time.perf_counter() - t0:6.0f} s] {name} {case}", flush=True)
+        kept = [r for r in RATES if all(_kept(entry["sil"][c][f"{r:g}"], entry["continuous"][c])
+                                         for c in CASES)]
+        # the lowest rate of an unbroken run from 1 kHz down
+        lowest = None
+        for r in RATES:
+            if r not in kept:
+                break
+            lowest = r
+        entry["lowest_rate_kept_hz"] = lowest
+        entry["e_V_slope_vs_sample_time"] = {c: _slope(entry["sil"][c]) for c in CASES}
+        results["laws"][name] = entry
+    results["step_timing"] = _step_timing()
+    results["wall_time_s"] = time.perf_counter() - t0
+    tmp = OUT.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps(results, indent=1) + "\n")
+    os.replace(tmp, OUT)
+    print(f"wrote {OUT}")
+    for name, e in results["laws"].items():
+        print(name, "lowest rate kept:", e["lowest_rate_kept_hz"], "Hz; slope",
+              {c: round(v, 2) for c, v in e["e_V_slope_vs_sample_time"].items()})
+    print("step:", results["step_timing"])
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
