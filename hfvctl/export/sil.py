@@ -20,7 +20,7 @@ Examples
 >>> from hfvctl.export.sil import sil_run
 >>> from hfvctl.loop.closedloop import ClosedLoopSpec
 >>> r = sil_run(ClosedLoopSpec(controller="lqr"), rate=200.0, t_final=2.0)
->>> r["t"].shape, r["t"][-1], r["V"][0]
+>>> r["t"].shape, float(r["t"][-1]), float(r["V"][0])
 ((401,), 2.0, 7700.0)
 """
 
