@@ -7,16 +7,20 @@ actuators continuous, RK4 in 1 ms substeps; zero-order hold, and at 100 Hz also 
 sample of computational delay). Per run, on the controller's sample instants: the final
 |e_V|, |e_h|, max |e_h| after 20 s, and the commands' burst figures after 20 s (jumps
 larger than SPEC 10's thresholds, 0.5° for δe_cmd and 0.01 for Φ_cmd; total variation
-per second). A rate *keeps* a law when, in every case, |e_V(200)| ≤ max(2 |e_V| of the
-continuous loop, 1e-4 ft/s), max |e_h| after 20 s ≤ 1.1 × the continuous loop's + 0.05 ft,
-and no command jumps. The lowest rate kept is reported per law; `tuned`'s error floor
-is reported as the slope of log |e_V(200)| against log(sample time).
+per second). A rate *keeps* a law when, in every case, the run stays finite, |e_V(200)|
+≤ max(1e-3 ft/s, 2 × the continuous loop's) (1e-3 ft/s is hfvctl's accurate-tracking
+threshold, ``ACCURATE_E_V``; a law that does not reach it continuously may double its
+own error), max |e_h| after 20 s ≤ max(0.5 ft, 1.1 × the continuous loop's) (0.5 ft is
+the `robust` preset's target), and the commands make no jump. The lowest rate of the
+unbroken run of kept rates from 1 kHz down is reported per law; the error floor as the
+slope of log |e_V(200)| against log(sample time).
 
 The step's cost: the median and 99.9th percentile of 10⁶ calls of the compiled C step
 (``robust`` at 100 Hz), timed by a C program with ``clock_gettime``, and the CasADi
 graph's operation count.
 
-    python analysis/sil_rates.py            # ≈ 6 min on one core
+    python analysis/sil_rates.py            # ≈ 10 min on one core
+    python analysis/sil_rates.py --summary  # the verdicts again from the stored runs
 
 Writes ``analysis/results/sil_rates.json``.
 """
@@ -76,11 +80,32 @@ def _sil(law: dict, case: str, rate: float, delay: bool = False) -> dict:
     return {"finite": ok, "wall_s": time.perf_counter() - t0, **fig}
 
 
+CRITERIA = {"e_V_200": "<= max(1e-3 ft/s, 2 x continuous)",
+            "max_e_h_after_20": "<= max(0.5 ft, 1.1 x continuous)",
+            "jumps": "none after 20 s (0.5 deg delta_e_cmd, 0.01 Phi_cmd)"}
+
+
 def _kept(run: dict, ref: dict) -> bool:
     return (run.get("finite", False)
-            and run["e_V_200"] <= max(2 * ref["e_V_200"], 1e-4)
-            and run["max_e_h_after_20"] <= 1.1 * ref["max_e_h_after_20"] + 0.05
+            and run["e_V_200"] <= max(1e-3, 2 * ref["e_V_200"])
+            and run["max_e_h_after_20"] <= max(0.5, 1.1 * ref["max_e_h_after_20"])
             and all(run[f"{k}.jumps"] == 0 for k in JUMP))
+
+
+def summarise(results: dict) -> None:
+    """The verdicts of each law from its runs: the lowest rate kept, the e_V slope."""
+    results["criteria"] = CRITERIA
+    for entry in results["laws"].values():
+        kept = {r: all(_kept(entry["sil"][c][f"{r:g}"], entry["continuous"][c])
+                       for c in CASES) for r in RATES}
+        entry["kept"] = {f"{r:g}": k for r, k in kept.items()}
+        lowest = None
+        for r in RATES:
+            if not kept[r]:
+                break
+            lowest = r
+        entry["lowest_rate_kept_hz"] = lowest
+        entry["e_V_slope_vs_sample_time"] = {c: _slope(entry["sil"][c]) for c in CASES}
 
 
 def _step_timing() -> dict:
@@ -137,35 +162,7 @@ def _slope(rows: dict) -> float:
     return float(np.polyfit(ts, ev, 1)[0])
 
 
-def main() -> int:
-    t0 = time.perf_counter()
-    results: dict = {"command": "python analysis/sil_rates.py", "date": time.strftime("%Y-%m-%d"),
-                     "machine": f"{platform.machine()} {os.cpu_count()} cores",
-                     "rates_hz": list(RATES), "criteria": {
-                         "e_V_200": "<= max(2 x continuous, 1e-4 ft/s)",
-                         "max_e_h_after_20": "<= 1.1 x continuous + 0.05 ft",
-                         "jumps": "none after 20 s (0.5 deg delta_e_cmd, 0.01 Phi_cmd)"},
-                     "laws": {}}
-    for name, law in LAWS.items():
-        entry = {"continuous": {}, "sil": {}, "delay_100hz": {}}
-        for case in CASES:
-            entry["continuous"][case] = _continuous(law, case)
-            entry["sil"][case] = {f"{r:g}": _sil(law, case, r) for r in RATES}
-            entry["delay_100hz"][case] = _sil(law, case, 100.0, delay=True)
-            print(f"[{time.perf_counter() - t0:6.0f} s] {name} {case}", flush=True)
-        kept = [r for r in RATES if all(_kept(entry["sil"][c][f"{r:g}"], entry["continuous"][c])
-                                         for c in CASES)]
-        # the lowest rate of an unbroken run from 1 kHz down
-        lowest = None
-        for r in RATES:
-            if r not in kept:
-                break
-            lowest = r
-        entry["lowest_rate_kept_hz"] = lowest
-        entry["e_V_slope_vs_sample_time"] = {c: _slope(entry["sil"][c]) for c in CASES}
-        results["laws"][name] = entry
-    results["step_timing"] = _step_timing()
-    results["wall_time_s"] = time.perf_counter() - t0
+def _write(results: dict) -> None:
     tmp = OUT.with_suffix(".json.tmp")
     tmp.write_text(json.dumps(results, indent=1) + "\n")
     os.replace(tmp, OUT)
@@ -173,6 +170,30 @@ def main() -> int:
     for name, e in results["laws"].items():
         print(name, "lowest rate kept:", e["lowest_rate_kept_hz"], "Hz; slope",
               {c: round(v, 2) for c, v in e["e_V_slope_vs_sample_time"].items()})
+
+
+def main() -> int:
+    if "--summary" in sys.argv[1:]:
+        results = json.loads(OUT.read_text())
+        summarise(results)
+        _write(results)
+        return 0
+    t0 = time.perf_counter()
+    results: dict = {"command": "python analysis/sil_rates.py", "date": time.strftime("%Y-%m-%d"),
+                     "machine": f"{platform.machine()} {os.cpu_count()} cores",
+                     "rates_hz": list(RATES), "laws": {}}
+    for name, law in LAWS.items():
+        entry = {"continuous": {}, "sil": {}, "delay_100hz": {}}
+        for case in CASES:
+            entry["continuous"][case] = _continuous(law, case)
+            entry["sil"][case] = {f"{r:g}": _sil(law, case, r) for r in RATES}
+            entry["delay_100hz"][case] = _sil(law, case, 100.0, delay=True)
+            print(f"[{time.perf_counter() - t0:6.0f} s] {name} {case}", flush=True)
+        results["laws"][name] = entry
+    summarise(results)
+    results["step_timing"] = _step_timing()
+    results["wall_time_s"] = time.perf_counter() - t0
+    _write(results)
     print("step:", results["step_timing"])
     return 0
 

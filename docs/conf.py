@@ -45,7 +45,8 @@ extensions = [
     "myst_nb",
 ]
 source_suffix = {".rst": "restructuredtext", ".md": "myst-nb", ".ipynb": "myst-nb"}
-exclude_patterns = ["_build", ".jupyter_cache", "jupyter_execute", "**.ipynb_checkpoints"]
+exclude_patterns = ["_build", ".jupyter_cache", "jupyter_execute", "**.ipynb_checkpoints",
+                    "_tables.py"]
 templates_path = ["_templates"]
 html_theme = "alabaster"
 html_static_path: list[str] = []
@@ -106,7 +107,11 @@ def _results() -> dict:
     return out
 
 
-myst_substitutions = {"results": _results(), "version": release}
+import _tables  # noqa: E402
+
+_RESULTS = _results()
+myst_substitutions = {"results": _RESULTS, "tables": _tables.all_tables(_RESULTS),
+                      "version": release}
 
 
 # ------------------------------------------------------------------ every public name
@@ -185,7 +190,8 @@ def _escape_bars(app, what, name, obj, options, lines) -> None:
 
 def _check_notebooks(app, exception) -> None:
     """Every notebook draws: its page must show the figures (executed, not blank)."""
-    if exception is not None or app.builder.name != "html":
+    if exception is not None or app.builder.name != "html" \
+            or app.config.nb_execution_mode == "off":  # a quick build of the text only
         return
     blank = [nb.stem for nb in sorted(NOTEBOOKS.glob("*.ipynb"))
              if "<img" not in (Path(app.outdir) / "notebooks" / f"{nb.stem}.html").read_text()]

@@ -84,6 +84,7 @@ def test_the_guide_has_a_page_per_command_and_per_file_format():
     for page in ("guide/quickstart", "guide/your-own-designs", "guide/what-a-file-can-do",
                  "results/reproduction", "results/robust-preset", "results/robustness",
                  "results/worst-case", "results/tuning", "results/model-decisions",
+                 "results/flight-computer",
                  "performance", "architecture"):
         assert (DOCS / f"{page}.md").is_file(), page
         assert page in (DOCS / "index.md").read_text(), f"{page} not in the toctree"
@@ -103,8 +104,8 @@ def test_every_templated_number_resolves(page):
     text = re.sub(r"^```.*?^```", "", page.read_text(encoding="utf-8"), flags=re.S | re.M)
     env = jinja2.Environment(undefined=jinja2.StrictUndefined)
     for m in re.finditer(r"\{\{(.*?)\}\}", text, re.S):
-        rendered = env.from_string("{{" + m.group(1) + "}}").render(results=results,
-                                                                    version="x")
+        rendered = env.from_string("{{" + m.group(1) + "}}").render(
+            **_conf().myst_substitutions)
         assert rendered.strip(), f"{page}: {{{{{m.group(1)}}}}} renders empty"
 
 

@@ -18,7 +18,7 @@ __all__ = ["add_parser", "cmd_export"]
 
 
 def cmd_export(args) -> int:
-    from hfvctl.export import build_export
+    from hfvctl.export.build import build_export
 
     check_out(args.out)
     written = build_export(args.out, controller=args.controller, preset=args.preset,

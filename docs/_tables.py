@@ -1,0 +1,60 @@
+"""Tables the results pages show, built from ``analysis/results/*.json`` at build time
+(MyST substitutions: a substitution alone on its line is parsed as Markdown)."""
+
+from __future__ import annotations
+
+CASES = ("ideal", "deadzone", "hysteresis")
+LAW_NAMES = {"robust": "`robust` AATC", "tuned": "`tuned` AATC",
+             "catc_robust": "CATC of `robust`", "lqr": "LQR"}
+
+
+def _cell(run: dict, key: str, fmt: str) -> str:
+    if not run.get("finite", True):
+        return "diverged"
+    return fmt % run[key]  # noqa: UP031 - the format is data
+
+
+def sil_rates(results: dict) -> dict[str, str]:
+    """``{name: markdown table}`` of ``sil_rates.json``."""
+    data = results.get("sil_rates")
+    if not data:
+        return {}
+    rates = [f"{r:g}" for r in data["rates_hz"]]
+    head = "| law | case | continuous | " + " | ".join(f"{r} Hz" for r in rates) + \
+        " | 100 Hz, 1 sample late |"
+    rule = "|---|---|---|" + "---|" * len(rates) + "---|"
+    tables = {}
+    for key, fmt in (("e_V_200", "%.2g"), ("max_e_h_after_20", "%.3g")):
+        rows = [head, rule]
+        for name, entry in data["laws"].items():
+            for case in CASES:
+                cont = entry["continuous"][case][key]
+                cells = [_cell(entry["sil"][case][r], key, fmt) for r in rates]
+                late = _cell(entry["delay_100hz"][case], key, fmt)
+                rows.append(f"| {LAW_NAMES.get(name, name)} | {case} | {fmt % cont} | "  # noqa: UP031
+                            + " | ".join(cells) + f" | {late} |")
+        tables[key] = "\n".join(rows)
+    rows = ["| law | case | " + " | ".join(f"{r} Hz" for r in rates) + " |",
+            "|---|---|" + "---|" * len(rates)]
+    for name, entry in data["laws"].items():
+        for case in CASES:
+            cells = []
+            for r in rates:
+                run = entry["sil"][case][r]
+                cells.append("diverged" if not run["finite"] else
+                             f"{run['Phi_cmd.jumps']} / {run['delta_e_cmd.jumps']}")
+            rows.append(f"| {LAW_NAMES.get(name, name)} | {case} | " + " | ".join(cells) + " |")
+    tables["jumps"] = "\n".join(rows)
+    rows = ["| law | lowest rate kept | e_V(200) slope against the sample time (ideal, "
+            "dead-zone, hysteresis) |", "|---|---|---|"]
+    for name, entry in data["laws"].items():
+        low = entry["lowest_rate_kept_hz"]
+        slopes = ", ".join(f"{entry['e_V_slope_vs_sample_time'][c]:.2g}" for c in CASES)
+        rows.append(f"| {LAW_NAMES.get(name, name)} | "
+                    f"{'none of the rates' if low is None else f'{low:g} Hz'} | {slopes} |")
+    tables["verdict"] = "\n".join(rows)
+    return tables
+
+
+def all_tables(results: dict) -> dict:
+    return {"sil_rates": sil_rates(results)}
