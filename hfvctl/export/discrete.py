@@ -43,8 +43,8 @@ from dataclasses import dataclass
 import control as ct
 import numpy as np
 
-__all__ = ["DiscreteLaw", "flight_software", "onboard_initial_state", "discretise", "step_error",
-           "COMMAND_OUTPUTS", "MAX_SUBSTEP"]
+__all__ = ["DiscreteLaw", "flight_software", "onboard_initial_state", "discretise", "rk4",
+           "step_error", "COMMAND_OUTPUTS", "MAX_SUBSTEP"]
 
 #: The signals the flight software writes (the actuators' commands).
 COMMAND_OUTPUTS = ("Phi_cmd", "delta_e_cmd")
@@ -200,17 +200,9 @@ def discretise(sys: ct.InputOutputSystem, rate: float, substeps: int | None = No
     x = ca.SX.sym("x", n + 1)
     u = ca.SX.sym("u", m)
     pp = ca.SX.sym("p", traced.nparams)
-    f = traced.function
-    h = 1.0 / (rate * substeps)
     t, xs = x[n], x[:n]
-    y = f(t, xs, u, pp)[1]
-    for k in range(substeps):
-        tk = t + k * h
-        k1 = f(tk, xs, u, pp)[0]
-        k2 = f(tk + h / 2, xs + h / 2 * k1, u, pp)[0]
-        k3 = f(tk + h / 2, xs + h / 2 * k2, u, pp)[0]
-        k4 = f(tk + h, xs + h * k3, u, pp)[0]
-        xs = xs + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    y = traced.function(t, xs, u, pp)[1]
+    xs = rk4(traced.function, t, xs, u, pp, 1.0 / rate, substeps)
     step = ca.Function("step", [x, u, pp], [ca.vertcat(xs, t + 1.0 / rate), y],
                        ["x", "u", "p"], ["x_next", "y"])
     return DiscreteLaw(step=step, rate=rate, substeps=substeps,
@@ -219,6 +211,21 @@ def discretise(sys: ct.InputOutputSystem, rate: float, substeps: int | None = No
                        output_labels=tuple(traced.output_labels),
                        parameter_names=_parameter_names(traced, sys), parameters=p,
                        initial_state=np.concatenate([x0, [0.0]]), system=sys)
+
+
+def rk4(f, t, x, u, p, period: float, substeps: int):
+    """``x`` advanced over ``period`` by classical Runge–Kutta in ``substeps`` equal
+    substeps, ``u`` held: symbolic when the arguments are (``f`` is a traced
+    ``(t, x, u, p) -> (dx, y)``)."""
+    h = period / substeps
+    for k in range(substeps):
+        tk = t + k * h
+        k1 = f(tk, x, u, p)[0]
+        k2 = f(tk + h / 2, x + h / 2 * k1, u, p)[0]
+        k3 = f(tk + h / 2, x + h / 2 * k2, u, p)[0]
+        k4 = f(tk + h, x + h * k3, u, p)[0]
+        x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return x
 
 
 def step_error(law: DiscreteLaw, x, u, rtol: float = 1e-12, atol: float = 1e-14) -> float:

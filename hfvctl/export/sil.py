@@ -124,17 +124,10 @@ def _vehicle_functions(ca, law, traced, p_v):
     f = traced.function
     u = ca.vertcat(cmd, ca.SX.zeros(nu - 2))
     measure = ca.Function("measure", [t, x], [f(t, x, ca.SX.zeros(nu), p_v)[1]])
-    h_total = 1.0 / law.rate
-    k = max(1, math.ceil(h_total / PLANT_SUBSTEP - 1e-9))
-    h = h_total / k
-    xs = x
-    for j in range(k):
-        tj = t + j * h
-        k1 = f(tj, xs, u, p_v)[0]
-        k2 = f(tj + h / 2, xs + h / 2 * k1, u, p_v)[0]
-        k3 = f(tj + h / 2, xs + h / 2 * k2, u, p_v)[0]
-        k4 = f(tj + h, xs + h * k3, u, p_v)[0]
-        xs = xs + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    from hfvctl.export.discrete import rk4
+
+    substeps = max(1, math.ceil(1.0 / (law.rate * PLANT_SUBSTEP) - 1e-9))
+    xs = rk4(f, t, x, u, p_v, 1.0 / law.rate, substeps)
     return measure, ca.Function("advance", [t, x, cmd], [xs])
 
 
