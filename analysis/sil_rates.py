@@ -20,7 +20,10 @@ The step's cost: the median and 99.9th percentile of 10⁶ calls of the compiled
 graph's operation count.
 
     python analysis/sil_rates.py            # ≈ 10 min on one core
-    python analysis/sil_rates.py --summary  # the verdicts again from the stored runs
+    python analysis/sil_rates.py --summary  # the verdicts and margins, the runs as stored
+
+The discrete-time disk margins at each rate (``hfvctl.export.sil.sampled_margins``: the
+sampled loop with the servo as a 0.03 s lag, linearised at the trim) explain the rates.
 
 Writes ``analysis/results/sil_rates.json``.
 """
@@ -155,6 +158,23 @@ int main(void) {
             "operations": int(law.step.n_instructions()), "flags": list(CFLAGS)}
 
 
+def _margins(results: dict) -> None:
+    """Disk margins of the sampled loop at each rate (servo as a 0.03 s lag, the trim),
+    and of the continuous loop: ``hfvctl.export.sil.sampled_margins``."""
+    from hfvctl.export.sil import sampled_margins
+    from hfvctl.loop.closedloop import ClosedLoopSpec
+    from hfvctl.loop.stability import closed_loop_margins
+
+    for name, law in LAWS.items():
+        spec = ClosedLoopSpec(actuators="hysteresis", **law)
+        entry = results["laws"][name]
+        entry["disk_margins"] = {"continuous": {k: m.disk_margin for k, m in
+                                                closed_loop_margins(spec).items()}}
+        for r in RATES:
+            entry["disk_margins"][f"{r:g}"] = {k: m.disk_margin for k, m in
+                                               sampled_margins(spec, r).items()}
+
+
 def _slope(rows: dict) -> float:
     rates = sorted(float(r) for r in rows if rows[r].get("finite"))
     ts = np.log([1.0 / r for r in rates])
@@ -176,6 +196,7 @@ def main() -> int:
     if "--summary" in sys.argv[1:]:
         results = json.loads(OUT.read_text())
         summarise(results)
+        _margins(results)
         _write(results)
         return 0
     t0 = time.perf_counter()
@@ -191,6 +212,7 @@ def main() -> int:
             print(f"[{time.perf_counter() - t0:6.0f} s] {name} {case}", flush=True)
         results["laws"][name] = entry
     summarise(results)
+    _margins(results)
     results["step_timing"] = _step_timing()
     results["wall_time_s"] = time.perf_counter() - t0
     _write(results)

@@ -53,6 +53,17 @@ def sil_rates(results: dict) -> dict[str, str]:
         rows.append(f"| {LAW_NAMES.get(name, name)} | "
                     f"{'none of the rates' if low is None else f'{low:g} Hz'} | {slopes} |")
     tables["verdict"] = "\n".join(rows)
+    rows = ["| law | loop | continuous | " + " | ".join(f"{r} Hz" for r in rates) + " |",
+            "|---|---|---|" + "---|" * len(rates)]
+    for name, entry in data["laws"].items():
+        margins = entry.get("disk_margins")
+        if not margins:
+            continue
+        for loop in ("delta_e", "Phi"):
+            cells = [f"{margins[r][loop]:.2f}" for r in rates]
+            rows.append(f"| {LAW_NAMES.get(name, name)} | {loop} | "
+                        f"{margins['continuous'][loop]:.2f} | " + " | ".join(cells) + " |")
+    tables["disk_margins"] = "\n".join(rows)
     return tables
 
 

@@ -34,3 +34,22 @@ def test_a_sample_of_delay_holds_the_previous_commands():
     # what reaches the actuators at sample k is what the law wrote at sample k - 1
     assert np.array_equal(r["Phi_applied"][1:], r["Phi_cmd"][:-1])
     assert r["Phi_applied"][0] == spec.initial_commands()[0]   # trimmed before the start
+
+
+@pytest.mark.parametrize("controller, preset", [("aatc", "robust"), ("lqr", "tuned")])
+def test_the_sampled_loop_margins_tend_to_the_continuous_ones_and_fall_with_the_rate(
+        controller, preset):
+    """Reference: the continuous loop's disk margins (``closed_loop_margins``: central
+    differences of the python-control system, another linearisation). At 1 kHz the
+    zero-order hold costs a phase of ω·Ts/2 ≈ 0.3° at the 6 rad/s crossover: the margins
+    within 3 %; below, the hold's delay eats them, monotonically."""
+    from hfvctl.export.sil import sampled_margins
+    from hfvctl.loop.stability import closed_loop_margins
+
+    spec = ClosedLoopSpec(controller=controller, preset=preset, actuators="hysteresis")
+    cont = closed_loop_margins(spec)
+    at = {r: sampled_margins(spec, r) for r in (1000.0, 100.0, 25.0)}
+    for loop in ("delta_e", "Phi"):
+        assert at[1000.0][loop].disk_margin == pytest.approx(cont[loop].disk_margin, rel=0.03)
+        assert cont[loop].disk_margin > at[1000.0][loop].disk_margin \
+            > at[100.0][loop].disk_margin > at[25.0][loop].disk_margin

@@ -33,7 +33,7 @@ import warnings
 import control as ct
 import numpy as np
 
-__all__ = ["sil_run", "plant_system", "PLANT_SUBSTEP"]
+__all__ = ["sil_run", "plant_system", "sampled_margins", "PLANT_SUBSTEP"]
 
 #: Longest RK4 substep of the vehicle and actuators [s] (the bending mode at 50 rad/s
 #: and the 0.03 s servo: |λ h| ≤ 0.05).
@@ -163,3 +163,54 @@ def _signals(law, traced, Xs, Ys, X0, n, commands) -> dict[str, np.ndarray]:
         out["e_V"] = out["V"] - xc[labels.index("V_filter_V_ref")]
         out["e_h"] = out["h"] - xc[labels.index("h_filter_h_ref")]
     return out
+
+
+def sampled_margins(spec, rate: float, servo_tau: float = 0.03, t: float = 0.0) -> dict:
+    """Disk margins of the sampled loop at each command (``Phi``, ``delta_e``; the other
+    loop closed): the exported law's step at ``rate`` (zero-order hold) on the vehicle
+    with the actuators as first-order lags of ``servo_tau`` [s], linearised exactly
+    (CasADi's derivatives of the traced step) at the trim, time frozen at ``t`` (as
+    :func:`hfvctl.loop.stability.closed_loop_linearisation` does in continuous time).
+    Returns ``{loop: LoopMargins}``; the continuous loop's are its limit as the rate
+    grows."""
+    import dataclasses
+
+    import casadi as ca
+
+    from hfvctl.export.discrete import discretise, flight_software, onboard_initial_state
+    from hfvctl.loop.stability import _command_margins, servo_lag
+    from hfvctl.sim.tracing import trace
+
+    linear = dataclasses.replace(spec, actuator_blocks={s: servo_lag(s, servo_tau)
+                                                        for s in ("Phi", "delta_e")})
+    sw = flight_software(linear)
+    law = discretise(sw, rate, None, onboard_initial_state(linear, sw))
+    vehicle = plant_system(linear)
+    traced = trace(vehicle)
+    p_v = traced.parameter_values(vehicle)
+    measure, advance = _vehicle_functions(ca, law, traced, p_v)
+    own = linear.block_initial_states()
+    xv0 = np.concatenate([own[b.name] for b in vehicle.syslist])
+    nv, nc = traced.nstates, len(law.state_labels) - 1
+    X = ca.SX.sym("X", nv + nc)
+    w = ca.SX.sym("w", 2)
+    xv, xc = X[:nv], X[nv:]
+    outputs = list(traced.output_labels)
+    y_meas = measure(t, xv)
+    trim = linear.trim
+    u_law = ca.vertcat(*[trim.V if s == "V_c" else trim.h if s == "h_c"
+                         else y_meas[outputs.index(s)] for s in law.input_labels])
+    xc_next, c = law.step(ca.vertcat(xc, t), u_law, law.parameters)
+    X_next = ca.vertcat(advance(t, xv, c + w), xc_next[:nc])
+    X0 = np.concatenate([xv0, law.initial_state[:-1]])
+    jac = ca.Function("sampled_loop_jacobian", [X, w],
+                      [ca.jacobian(X_next, X), ca.jacobian(X_next, w), ca.jacobian(c, X),
+                       ca.jacobian(c, w)])
+    A, B, C, D = (np.asarray(m) for m in jac(X0, np.zeros(2)))
+    T = ct.ss(A, B, C, D, 1.0 / rate, inputs=["w_Phi", "w_delta_e"],
+              outputs=["Phi_cmd", "delta_e_cmd"])
+    nyquist = np.pi * rate
+    with warnings.catch_warnings():  # python-control's note that it uses frequency data
+        warnings.filterwarnings("ignore", message="stability_margins: Falling back",
+                                category=UserWarning)
+        return _command_margins(T, np.logspace(-4, np.log10(0.999 * nyquist), 4000))

@@ -51,7 +51,7 @@ from hfvctl.model.trim import _participation, central_jacobian, trim_cruise
 __all__ = ["SERVO_TAU", "LocalStability", "proportional_part", "local_stability", "integral_part",
            "linear_loop", "integral_stability", "LoopMargins", "loop_margins", "design_margins",
            "margin_loops", "stability_report", "closed_loop_linearisation",
-           "closed_loop_margins", "closed_loop_report", "NotAtRest"]
+           "closed_loop_margins", "closed_loop_report", "NotAtRest", "servo_lag"]
 
 #: The servo lag of ``hfvctl stability``'s reports and margins [s].
 SERVO_TAU = 0.03
@@ -372,6 +372,16 @@ class NotAtRest(ValueError):
 REST_TOLERANCE = 1e-8
 
 
+def servo_lag(signal: str, servo_tau: float = SERVO_TAU) -> ct.StateSpace:
+    """The actuator of ``signal`` as a first-order lag of ``servo_tau`` [s] (a unit gain
+    if 0): ``{signal}_cmd`` → ``{signal}``, what the linearisations put in place of the
+    dead-zone and Bouc–Wen blocks."""
+    if servo_tau > 0:
+        return ct.ss([[-1.0 / servo_tau]], [[1.0 / servo_tau]], [[1.0]], [[0.0]],
+                     inputs=[f"{signal}_cmd"], outputs=[signal], states=["lag"])
+    return ct.ss([], [], [], [[1.0]], inputs=[f"{signal}_cmd"], outputs=[signal])
+
+
 def closed_loop_linearisation(spec, servo_tau: float = SERVO_TAU, t: float = 0.0
                               ) -> ct.StateSpace:
     """The closed loop of ``spec`` (a :class:`hfvctl.loop.closedloop.ClosedLoopSpec`, any
@@ -402,13 +412,8 @@ def closed_loop_linearisation(spec, servo_tau: float = SERVO_TAU, t: float = 0.0
 
     from hfvctl.loop.closedloop import _SIGNALS, EXTERNAL_INPUTS
 
-    def lag(signal):
-        if servo_tau > 0:
-            return ct.ss([[-1.0 / servo_tau]], [[1.0 / servo_tau]], [[1.0]], [[0.0]],
-                         inputs=[f"{signal}_cmd"], outputs=[signal], states=["lag"])
-        return ct.ss([], [], [], [[1.0]], inputs=[f"{signal}_cmd"], outputs=[signal])
-
-    linear = dataclasses.replace(spec, actuator_blocks={s_: lag(s_) for s_ in _SIGNALS})
+    linear = dataclasses.replace(spec, actuator_blocks={s_: servo_lag(s_, servo_tau)
+                                                        for s_ in _SIGNALS})
     loop = linear.build("linearised_loop", perturb_commands=True)
     x0 = linear.initial_state(loop)  # a lag starts at the first command, the servo at rest
     labels = list(loop.state_labels)
@@ -451,7 +456,7 @@ def _command_margins(T: ct.StateSpace, omega: np.ndarray | None = None
     out = {}
     for loop in ("delta_e", "Phi"):
         j = T.output_labels.index(f"{loop}_cmd")
-        Tjj = ct.ss(T.A, T.B[:, [j]], T.C[[j], :], T.D[[j], [j]].reshape(1, 1))
+        Tjj = ct.ss(T.A, T.B[:, [j]], T.C[[j], :], T.D[[j], [j]].reshape(1, 1), T.dt)
         out[loop] = _margins_of(loop, ct.ss(ct.feedback(-Tjj, 1, sign=1), name=f"L_{loop}"),
                                 omega)
     return out
