@@ -76,9 +76,20 @@ def exported(request, tmp_path_factory):
     return request.param, spec, law, d, CLaw(lib, law)
 
 
+_RECORDED: dict = {}
+
+
 def _recorded(which: str, law, every: int = 7):
     """(x, u) at samples of continuous closed-loop runs of every case: the flight
-    software's states and inputs, by label, from the closed loop's own histories."""
+    software's states and inputs, by label, from the closed loop's own histories (the
+    runs made once per law and module)."""
+    key = (which, every)
+    if key not in _RECORDED:
+        _RECORDED[key] = _record(which, law, every)
+    return _RECORDED[key]
+
+
+def _record(which: str, law, every: int):
     out = []
     for case in CASES:
         spec = _spec(which, case)
@@ -140,7 +151,8 @@ def _within(got, ref, ranges):
 
 def test_back_to_back_c_against_the_casadi_step(exported):
     which, _, law, _, c = exported
-    vectors = _recorded(which, law) + _random(law, _recorded(which, law))
+    recorded = _recorded(which, law)
+    vectors = recorded + _random(law, recorded)
     P = [law(x, u) for x, u in vectors]
     C = [c.step_at(x, u) for x, u in vectors]
     for part in (0, 1):   # the state update, then the outputs
@@ -153,7 +165,8 @@ def test_back_to_back_c_against_the_casadi_step(exported):
 
 def test_the_c_outputs_are_the_blocks_own_outputs(exported):
     which, _, law, _, c = exported
-    vectors = _recorded(which, law) + _random(law, _recorded(which, law))
+    recorded = _recorded(which, law)
+    vectors = recorded + _random(law, recorded)
     ref = np.array([_own_evaluation(law.system, x[-1], x[:-1], u, None)[1]
                     for x, u in vectors])
     got = np.array([c.step_at(x, u)[1] for x, u in vectors])
@@ -168,11 +181,14 @@ def test_the_state_update_is_rk4_of_the_blocks_own_dynamics():
     sw = flight_software(spec)
     x0 = onboard_initial_state(spec, sw)
     law = discretise(sw, RATE, initial_state=x0)
-    x, u = _recorded("LQR", law, every=50)[5]
-    errs = [step_error(discretise(sw, 10.0, substeps=n, initial_state=x0), x, u)
-            for n in (2, 4)]
-    assert errs[0] > 1e-13            # not already at rounding: the ratio means something
-    assert 16 * 0.5 <= errs[0] / errs[1] <= 16 * 1.5, errs
+    x, u = _recorded("LQR", law)[3]      # t = 1.05 s, the climb's transient
+    # a 1 s sample in 2, 4, 8 substeps: errors (1e-6 … 1e-9) far above DOP853's 1e-12, so
+    # the ratios are RK4's own
+    errs = [step_error(discretise(sw, 1.0, substeps=n, initial_state=x0), x, u)
+            for n in (2, 4, 8)]
+    assert errs[2] > 1e-10
+    for coarse, fine in zip(errs, errs[1:]):
+        assert 16 * 0.5 <= coarse / fine <= 16 * 1.5, errs
     assert step_error(law, x, u) < 1e-10   # the default (1 ms substeps) at 100 Hz
 
 
@@ -204,7 +220,7 @@ def test_two_states_are_independent_reentrant_instances(exported):
 def test_the_harness_round_trips_the_steps_of_the_library(exported):
     which, spec, law, d, c = exported
     exe = compile_harness(d)
-    inputs = [u for _, u in _recorded(which, law, every=11)][:40]
+    inputs = [u for _, u in _recorded(which, law)][::3][:40]
     text = "\n".join(",".join(f"{v:.17g}" for v in u) for u in inputs) + "\n"
     res = subprocess.run([str(exe)], input=text, capture_output=True, text=True, check=True)
     rows = [np.array([float(v) for v in line.split(",")]) for line in res.stdout.splitlines()]
