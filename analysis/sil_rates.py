@@ -21,6 +21,7 @@ graph's operation count.
 
     python analysis/sil_rates.py            # ≈ 10 min on one core
     python analysis/sil_rates.py --summary  # the verdicts and margins, the runs as stored
+    python analysis/sil_rates.py --bisect   # and the bisection below the lowest grid rate
 
 The discrete-time disk margins at each rate (``hfvctl.export.sil.sampled_margins``: the
 sampled loop with the servo as a 0.03 s lag, linearised at the trim) explain the rates.
@@ -175,6 +176,27 @@ def _margins(results: dict) -> None:
                                                sampled_margins(spec, r).items()}
 
 
+def _bisect(results: dict, steps: int = 4) -> None:
+    """The lowest rate kept, refined between the grid's last kept rate and the next one
+    down by ``steps`` bisections (geometric means), every case run at each probe."""
+    for name, law in LAWS.items():
+        entry = results["laws"][name]
+        low = entry["lowest_rate_kept_hz"]
+        if low is None or low == RATES[-1]:
+            entry["bisection"] = None
+            continue
+        hi, lo = low, RATES[RATES.index(low) + 1]
+        probes = {}
+        for _ in range(steps):
+            mid = math.sqrt(hi * lo)
+            runs = {c: _sil(law, c, mid) for c in CASES}
+            kept = all(_kept(runs[c], entry["continuous"][c]) for c in CASES)
+            probes[f"{mid:.4g}"] = {"kept": kept, "runs": runs}
+            hi, lo = (mid, lo) if kept else (hi, mid)
+        entry["bisection"] = {"lowest_rate_kept_hz": hi, "first_rate_lost_hz": lo,
+                              "probes": probes}
+
+
 def _slope(rows: dict) -> float:
     rates = sorted(float(r) for r in rows if rows[r].get("finite"))
     ts = np.log([1.0 / r for r in rates])
@@ -188,15 +210,18 @@ def _write(results: dict) -> None:
     os.replace(tmp, OUT)
     print(f"wrote {OUT}")
     for name, e in results["laws"].items():
-        print(name, "lowest rate kept:", e["lowest_rate_kept_hz"], "Hz; slope",
+        print(name, "lowest rate kept:", e["lowest_rate_kept_hz"], "Hz; bisected:",
+              (e.get("bisection") or {}).get("lowest_rate_kept_hz"), "Hz; slope",
               {c: round(v, 2) for c, v in e["e_V_slope_vs_sample_time"].items()})
 
 
 def main() -> int:
-    if "--summary" in sys.argv[1:]:
+    if "--summary" in sys.argv[1:] or "--bisect" in sys.argv[1:]:
         results = json.loads(OUT.read_text())
         summarise(results)
         _margins(results)
+        if "--bisect" in sys.argv[1:]:
+            _bisect(results)
         _write(results)
         return 0
     t0 = time.perf_counter()
@@ -213,6 +238,7 @@ def main() -> int:
         results["laws"][name] = entry
     summarise(results)
     _margins(results)
+    _bisect(results)
     results["step_timing"] = _step_timing()
     results["wall_time_s"] = time.perf_counter() - t0
     _write(results)

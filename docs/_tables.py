@@ -45,13 +45,18 @@ def sil_rates(results: dict) -> dict[str, str]:
                              f"{run['Phi_cmd.jumps']} / {run['delta_e_cmd.jumps']}")
             rows.append(f"| {LAW_NAMES.get(name, name)} | {case} | " + " | ".join(cells) + " |")
     tables["jumps"] = "\n".join(rows)
-    rows = ["| law | lowest rate kept | e_V(200) slope against the sample time (ideal, "
-            "dead-zone, hysteresis) |", "|---|---|---|"]
+    rows = ["| law | lowest grid rate kept | bisected below it | e_V(200) slope against the "
+            "sample time (ideal, dead-zone, hysteresis) |", "|---|---|---|---|"]
     for name, entry in data["laws"].items():
         low = entry["lowest_rate_kept_hz"]
         slopes = ", ".join(f"{entry['e_V_slope_vs_sample_time'][c]:.2g}" for c in CASES)
+        b = entry.get("bisection")
+        bis = (f"kept at {b['lowest_rate_kept_hz']:.3g} Hz, "
+               f"lost at {b['first_rate_lost_hz']:.3g} Hz" if b
+               else "the grid's lowest rate: not bracketed" if low is not None else "")
         rows.append(f"| {LAW_NAMES.get(name, name)} | "
-                    f"{'none of the rates' if low is None else f'{low:g} Hz'} | {slopes} |")
+                    f"{'none of the rates' if low is None else f'{low:g} Hz'} | {bis} | "
+                    f"{slopes} |")
     tables["verdict"] = "\n".join(rows)
     rows = ["| law | loop | continuous | " + " | ".join(f"{r} Hz" for r in rates) + " |",
             "|---|---|---|" + "---|" * len(rates)]
@@ -67,5 +72,27 @@ def sil_rates(results: dict) -> dict[str, str]:
     return tables
 
 
+def sil_campaign(results: dict) -> str:
+    """The table of ``sil_campaign.json``: each loop over the 200 samples."""
+    data = results.get("sil_campaign")
+    if not data:
+        return ""
+    rows = ["| loop | finite runs | chattering | \\|e_V(200)\\| p50 / p95 [ft/s] | "
+            "max \\|e_h\\| after 20 s p50 / p95 [ft] | verdict as continuous | "
+            "differs (marginal / not) |", "|---|---|---|---|---|---|---|"]
+    c = data["continuous"]
+    rows.append(f"| continuous | {c['finite']} / {c['n']} | {c['chattering']} | "
+                f"{c['e_V_200_p50_p95'][0]:.2g} / {c['e_V_200_p50_p95'][1]:.2g} | "
+                f"{c['max_e_h_after_20_p50_p95'][0]:.3g} / "
+                f"{c['max_e_h_after_20_p50_p95'][1]:.3g} | | |")
+    for rate, s in data["sil"].items():
+        ev, eh = s["e_V_200_p50_p95"], s["max_e_h_after_20_p50_p95"]
+        rows.append(f"| SIL {rate} Hz | {s['finite']} / {s['n']} | {s['chattering']} | "
+                    f"{ev[0]:.2g} / {ev[1]:.2g} | {eh[0]:.3g} / {eh[1]:.3g} | "
+                    f"{s['verdicts_agree']} | {len(s['differ_marginal'])} / "
+                    f"{len(s['differ_not_marginal'])} |")
+    return "\n".join(rows)
+
+
 def all_tables(results: dict) -> dict:
-    return {"sil_rates": sil_rates(results)}
+    return {"sil_rates": sil_rates(results), "sil_campaign": sil_campaign(results)}

@@ -199,7 +199,19 @@ def _check_notebooks(app, exception) -> None:
         raise RuntimeError(f"notebook pages without a figure (not executed?): {blank}")
 
 
+def _check_substitutions(app, exception) -> None:
+    """A number templated where MyST does not substitute (inline code, say) would show
+    its template: no page may."""
+    if exception is not None or app.builder.name != "html":
+        return
+    raw = [str(p.relative_to(app.outdir)) for p in Path(app.outdir).rglob("*.html")
+           if re.search(r"\{\{\s*(results|tables)\.", p.read_text(encoding="utf-8"))]
+    if raw:
+        raise RuntimeError(f"pages showing a template instead of its number: {raw}")
+
+
 def setup(app):
     app.connect("autodoc-process-docstring", _escape_bars, priority=400)
     app.connect("build-finished", _check_reference)
     app.connect("build-finished", _check_notebooks)
+    app.connect("build-finished", _check_substitutions)
