@@ -53,9 +53,9 @@ def main() -> int:
            "hfvctl": __version__, "wall_time_s": wall, "table": table,
            "catc_over_aatc_e_V_200": {"min": min(ratios), "max": max(ratios)},
            "metrics": metrics}
-    tmp = OUT.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(out, indent=1) + "\n")
-    os.replace(tmp, OUT)
+    from hfvctl._io import atomic_write_text
+
+    atomic_write_text(OUT, json.dumps(out, indent=1) + "\n")
     print(f"wrote {OUT} ({wall:.1f} s)")
     return 0
 

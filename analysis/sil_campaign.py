@@ -147,10 +147,10 @@ def main() -> int:
     if n != N:
         print(json.dumps(out["sil"], indent=1))
         return 0
-    tmp = OUT.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(out, indent=1, default=lambda v: None if isinstance(v, float)
+    from hfvctl._io import atomic_write_text
+
+    atomic_write_text(OUT, json.dumps(out, indent=1, default=lambda v: None if isinstance(v, float)
                               and not math.isfinite(v) else v) + "\n")
-    os.replace(tmp, OUT)
     print(f"wrote {OUT}")
     print(json.dumps({k: v for k, v in out.items() if k in ("continuous", "sil")}, indent=1))
     return 0

@@ -205,9 +205,9 @@ def _slope(rows: dict) -> float:
 
 
 def _write(results: dict) -> None:
-    tmp = OUT.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(results, indent=1) + "\n")
-    os.replace(tmp, OUT)
+    from hfvctl._io import atomic_write_text
+
+    atomic_write_text(OUT, json.dumps(results, indent=1) + "\n")
     print(f"wrote {OUT}")
     for name, e in results["laws"].items():
         print(name, "lowest rate kept:", e["lowest_rate_kept_hz"], "Hz; bisected:",

@@ -66,7 +66,7 @@ def build_export(out: str | os.PathLike[str], controller: str = "aatc",
 def _self_check(c, law) -> float:
     rng = np.random.default_rng(0)
     x0 = law.initial_state
-    u0 = np.array([_typical(s) for s in law.input_labels])
+    u0 = _typical(law.input_labels)
     worst = 0.0
     for k in range(65):
         x = x0 if k == 0 else x0 * (1 + 1e-3 * rng.standard_normal(x0.size))
@@ -78,11 +78,11 @@ def _self_check(c, law) -> float:
     return worst
 
 
-def _typical(signal: str) -> float:
-    """A value of an input near cruise, for the self-check (the trim condition)."""
+def _typical(signals) -> np.ndarray:
+    """Values of the inputs near cruise, for the self-check (the trim condition)."""
     from hfvctl.model.trim import trim_cruise
 
     tr = trim_cruise(7700.0, 85000.0)
     values = dict(zip(("V", "h", "gamma", "theta", "Q"), tr.states[:5]), V_c=7700.0,
                   h_c=85000.0, alpha=tr.alpha)
-    return float(values.get(signal, 0.0))
+    return np.array([float(values.get(s, 0.0)) for s in signals])

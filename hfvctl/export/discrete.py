@@ -44,8 +44,10 @@ import control as ct
 import numpy as np
 
 __all__ = ["DiscreteLaw", "flight_software", "onboard_initial_state", "discretise", "rk4",
-           "step_error", "COMMAND_OUTPUTS", "MAX_SUBSTEP"]
+           "checked_trace", "step_error", "VEHICLE_BLOCKS", "COMMAND_OUTPUTS", "MAX_SUBSTEP"]
 
+#: The blocks of a closed loop that fly (everything else runs on the flight computer).
+VEHICLE_BLOCKS = ("Phi_actuator", "delta_e_actuator", "hfv")
 #: The signals the flight software writes (the actuators' commands).
 COMMAND_OUTPUTS = ("Phi_cmd", "delta_e_cmd")
 #: Longest RK4 substep by default [s]: 1 ms, a tenth of the 0.03 s servo's and well
@@ -58,7 +60,7 @@ def flight_software(spec, name: str = "flight_software") -> ct.InterconnectedSys
     the flight computer, joined by name: inputs the commands and measured signals they
     read (in the order the blocks read them), outputs :data:`COMMAND_OUTPUTS`."""
     blocks, _ = spec.blocks()
-    onboard = [b for b in blocks if b.name not in ("hfv", "Phi_actuator", "delta_e_actuator")]
+    onboard = [b for b in blocks if b.name not in VEHICLE_BLOCKS]
     made = {o for b in onboard for o in b.output_labels}
     inputs: list[str] = []
     for b in onboard:
@@ -159,6 +161,28 @@ def _check_rate(rate: float, substeps: int | None) -> tuple[float, int]:
     return float(rate), int(substeps)
 
 
+def checked_trace(sys: ct.InputOutputSystem, x0, why: str):
+    """:func:`hfvctl.sim.tracing.trace` of ``sys``, compared with its own dynamics and
+    outputs (python-control's code) at ``x0`` and two points nearby, unit inputs; an
+    :class:`~hfvctl.sim.tracing.UntraceableSystem` saying ``why`` it matters otherwise."""
+    from hfvctl.sim.tracing import (
+        COMPARE_TOL,
+        UntraceableBlock,
+        UntraceableSystem,
+        compare,
+        nearby_points,
+        trace,
+    )
+
+    traced = trace(sys)
+    err = compare(traced, sys, nearby_points(0.0, x0, np.ones(len(traced.input_labels)), n=3))
+    if not err <= COMPARE_TOL:
+        raise UntraceableSystem([UntraceableBlock(
+            sys.name, f"its trace differs from its own dynamics by {err:.3g} (relative) at the "
+            f"initial state: {why}")])
+    return traced
+
+
 def discretise(sys: ct.InputOutputSystem, rate: float, substeps: int | None = None,
                initial_state=None) -> DiscreteLaw:
     """The discrete step of ``sys`` at ``rate`` (RK4, ``substeps`` per sample; default:
@@ -172,31 +196,17 @@ def discretise(sys: ct.InputOutputSystem, rate: float, substeps: int | None = No
     :class:`hfvctl.sim.tracing.UntraceableSystem` for a system that does not trace, or
     whose trace differs from its own dynamics.
     """
-    from hfvctl.sim.tracing import (
-        COMPARE_TOL,
-        UntraceableSystem,
-        casadi_module,
-        compare,
-        nearby_points,
-        trace,
-    )
+    from hfvctl.sim.tracing import casadi_module
 
     rate, substeps = _check_rate(rate, substeps)
     ca = casadi_module()
-    traced = trace(sys)
-    p = traced.parameter_values(sys)
-    n, m = traced.nstates, len(traced.input_labels)
+    n = len(sys.state_labels)
     x0 = np.zeros(n) if initial_state is None else np.asarray(initial_state, float).ravel()
     if x0.shape != (n,) or not np.all(np.isfinite(x0)):
         raise ValueError(f"initial_state must be {n} finite numbers, got {initial_state!r}")
-    u_probe = np.ones(m)
-    err = compare(traced, sys, nearby_points(0.0, x0, u_probe, n=3))
-    if not err <= COMPARE_TOL:
-        from hfvctl.sim.tracing import UntraceableBlock
-
-        raise UntraceableSystem([UntraceableBlock(
-            sys.name, f"its trace differs from its own dynamics by {err:.3g} (relative) at the "
-            "initial state: the export would not be the same law")])
+    traced = checked_trace(sys, x0, "the export would not be the same law")
+    p = traced.parameter_values(sys)
+    m = len(traced.input_labels)
     x = ca.SX.sym("x", n + 1)
     u = ca.SX.sym("u", m)
     pp = ca.SX.sym("p", traced.nparams)

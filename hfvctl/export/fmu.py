@@ -276,6 +276,7 @@ def build_fmu(law, out: str | os.PathLike[str], name: str = "hfv_law") -> Path:
     """Write ``out`` (a ``.fmu`` path) for ``law``: the sources, the Linux 64-bit binary
     compiled with :data:`hfvctl.export.ccode.CFLAGS`, the model description. Written
     whole (temporary file, then rename)."""
+    from hfvctl._io import atomic_write
     from hfvctl.export.ccode import CFLAGS, _fields, _run, c_compiler, write_c
 
     headers = fmi_headers()
@@ -301,8 +302,5 @@ def build_fmu(law, out: str | os.PathLike[str], name: str = "hfv_law") -> Path:
             for p in sorted(root.rglob("*")):
                 if p.is_file():
                     z.write(p, p.relative_to(root).as_posix())
-        out.parent.mkdir(parents=True, exist_ok=True)
-        staged = out.with_name(f".{out.name}.tmp")
-        shutil.copyfile(tmp_fmu, staged)
-        os.replace(staged, out)
+        atomic_write(out, lambda tmp_path: shutil.copyfile(tmp_fmu, tmp_path))
     return out

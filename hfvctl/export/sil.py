@@ -44,7 +44,9 @@ def plant_system(spec) -> ct.InterconnectedSystem:
     """The actuators and the vehicle of ``spec`` joined by name: inputs ``Phi_cmd``,
     ``delta_e_cmd`` and the disturbances, outputs the vehicle's."""
     blocks, _ = spec.blocks()
-    onboard = [b for b in blocks if b.name in ("Phi_actuator", "delta_e_actuator", "hfv")]
+    from hfvctl.export.discrete import VEHICLE_BLOCKS
+
+    onboard = [b for b in blocks if b.name in VEHICLE_BLOCKS]
     hfv = onboard[-1]
     inputs = ["Phi_cmd", "delta_e_cmd", "d_V", "d_gamma", "d_Q"]
     with warnings.catch_warnings():
@@ -69,8 +71,12 @@ def sil_run(spec, rate: float, t_final: float = 200.0, commands=(8000.0, 86000.0
     import casadi as ca
 
     from hfvctl.export.ccode import compile_shared, write_c
-    from hfvctl.export.discrete import discretise, flight_software, onboard_initial_state
-    from hfvctl.sim.tracing import trace
+    from hfvctl.export.discrete import (
+        checked_trace,
+        discretise,
+        flight_software,
+        onboard_initial_state,
+    )
 
     if not (isinstance(t_final, (int, float)) and math.isfinite(t_final) and t_final > 0):
         raise ValueError(f"t_final must be positive and finite, got {t_final!r}")
@@ -83,10 +89,10 @@ def sil_run(spec, rate: float, t_final: float = 200.0, commands=(8000.0, 86000.0
             library = compile_shared(tmp, name)
         step = ca.external(f"{name}_casadi_step", str(library))
         vehicle = plant_system(spec)
-        traced = trace(vehicle)
-        p_v = traced.parameter_values(vehicle)
         own = spec.block_initial_states()
         xv0 = np.concatenate([own[b.name] for b in vehicle.syslist])
+        traced = checked_trace(vehicle, xv0, "software in the loop would fly another vehicle")
+        p_v = traced.parameter_values(vehicle)
         n_samples = int(round(t_final * law.rate)) + 1   # the last one at t_final
         sample = _sample_function(ca, law, traced, p_v, step, commands, delay)
         # with a delay, the first sample applies the commands the vehicle is trimmed at
@@ -177,20 +183,24 @@ def sampled_margins(spec, rate: float, servo_tau: float = 0.03, t: float = 0.0) 
 
     import casadi as ca
 
-    from hfvctl.export.discrete import discretise, flight_software, onboard_initial_state
+    from hfvctl.export.discrete import (
+        checked_trace,
+        discretise,
+        flight_software,
+        onboard_initial_state,
+    )
     from hfvctl.loop.stability import _command_margins, servo_lag
-    from hfvctl.sim.tracing import trace
 
     linear = dataclasses.replace(spec, actuator_blocks={s: servo_lag(s, servo_tau)
                                                         for s in ("Phi", "delta_e")})
     sw = flight_software(linear)
     law = discretise(sw, rate, None, onboard_initial_state(linear, sw))
     vehicle = plant_system(linear)
-    traced = trace(vehicle)
-    p_v = traced.parameter_values(vehicle)
-    measure, advance = _vehicle_functions(ca, law, traced, p_v)
     own = linear.block_initial_states()
     xv0 = np.concatenate([own[b.name] for b in vehicle.syslist])
+    traced = checked_trace(vehicle, xv0, "the margins would be another vehicle's")
+    p_v = traced.parameter_values(vehicle)
+    measure, advance = _vehicle_functions(ca, law, traced, p_v)
     nv, nc = traced.nstates, len(law.state_labels) - 1
     X = ca.SX.sym("X", nv + nc)
     w = ca.SX.sym("w", 2)
