@@ -1,11 +1,12 @@
-"""The exported `robust` AATC on 200 dispersed vehicles (issue 27, items 3 (c) and 4):
-software in the loop at 1 kHz, at the lowest rate that keeps it on the nominal model
+"""An exported law on 200 dispersed vehicles (issue 27, items 3 (c) and 4): software in
+the loop at 1 kHz, at the lowest rate that keeps it on the nominal model
 (``analysis/results/sil_rates.json``) and at twice that, against the continuous loop on
-the same samples.
+the same samples. The law is the `robust` AATC (default) or the LQR (``--law lqr``).
 
 The samples are runs 0 … 199 of ``hfvctl campaign --n 200 --seed 0 --cases hysteresis
---controllers aatc --preset robust --dispersion 10%`` (the truth dispersed, the design
-nominal, so the exported C is the same for every sample and is compiled once per rate).
+--controllers aatc --preset robust --dispersion 10%`` (``--controllers lqr`` for the
+LQR; the truth dispersed, the design nominal, so the exported C is the same for every
+sample and is compiled once per rate).
 Per sample and loop: |e_V(200)|, |e_h(200)|, max |e_h| after 20 s, and SPEC 10's
 chattering verdict on the commands Φ_cmd, δe_cmd at the same 20 Hz instants for every
 loop (the continuous loop's output grid; a SIL run is read every 1/20 s of its
@@ -13,10 +14,11 @@ samples), with its margin (``hfvctl.sim.metrics.chattering_margin``). The verdic
 compared sample by sample; a disagreement where either margin is within 10 % of its
 threshold (|margin| ≤ 0.1) is listed as marginal.
 
-    python analysis/sil_campaign.py        # ≈ 20 min on 2 cores
-    python analysis/sil_campaign.py --n 4  # a quick check (not written to results)
+    python analysis/sil_campaign.py            # ≈ 11 min on 2 cores
+    python analysis/sil_campaign.py --law lqr  # ≈ 5 min
+    python analysis/sil_campaign.py --n 4      # a quick check (not written to results)
 
-Writes ``analysis/results/sil_campaign.json``.
+Writes ``analysis/results/sil_campaign.json`` (``sil_campaign_lqr.json``).
 """
 
 from __future__ import annotations
@@ -33,17 +35,21 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-OUT = ROOT / "analysis" / "results" / "sil_campaign.json"
+RESULTS = ROOT / "analysis" / "results"
 N = 200
+#: law name: (controller, preset, results file); the LQR ignores the preset
+LAWS = {"robust": ("aatc", "robust", "sil_campaign.json"),
+        "lqr": ("lqr", "robust", "sil_campaign_lqr.json")}
 _LAWS: dict = {}
 
 
-def _campaign():
+def _campaign(name: str):
     from hfvctl.studies.campaign import CampaignSpec
 
+    controller, preset, _ = LAWS[name]
     # the draws of sample i do not depend on n (SeedSequence(seed).spawn per index)
-    return CampaignSpec(n=N, seed=0, cases=("hysteresis",), controllers=("aatc",),
-                        preset="robust", dispersion="10%", t_final=200.0)
+    return CampaignSpec(n=N, seed=0, cases=("hysteresis",), controllers=(controller,),
+                        preset=preset, dispersion="10%", t_final=200.0)
 
 
 def _law(spec, rate: float):
@@ -74,12 +80,12 @@ def _figures(t, e_V, e_h, phi, de) -> dict:
 
 
 def one(task) -> dict:
-    index, rates = task
+    name, index, rates = task
     from hfvctl.export.sil import sil_run
     from hfvctl.sim.scenarios import run
 
-    campaign = _campaign()
-    scenario = campaign.scenario(index, "hysteresis", "aatc")
+    campaign = _campaign(name)
+    scenario = campaign.scenario(index, "hysteresis", LAWS[name][0])
     spec = scenario.closed_loop()
     r = run(scenario)
     row = {"run": index, "continuous": _figures(r.t, r["e_V"], r["e_h"], r["Phi_cmd"],
@@ -117,23 +123,32 @@ def _summary(rows: list[dict], key: str) -> dict:
 def main() -> int:
     from hfvctl.studies.executor import imap_unordered
 
-    nominal = json.loads((ROOT / "analysis" / "results" / "sil_rates.json").read_text())
-    lowest = nominal["laws"]["robust"]["lowest_rate_kept_hz"]
+    name = sys.argv[sys.argv.index("--law") + 1] if "--law" in sys.argv else "robust"
+    if name not in LAWS:
+        print(f"sil_campaign.py: unknown --law {name!r}; expected one of {sorted(LAWS)}",
+              file=sys.stderr)
+        return 2
+    controller, preset, out_name = LAWS[name]
+    nominal = json.loads((RESULTS / "sil_rates.json").read_text())
+    lowest = nominal["laws"][name]["lowest_rate_kept_hz"]
     rates = sorted({1000.0, float(lowest), 2.0 * float(lowest)}, reverse=True)
     n = int(sys.argv[sys.argv.index("--n") + 1]) if "--n" in sys.argv else N
     t0 = time.perf_counter()
     rows = []
     workers = max(1, min(2, os.cpu_count() or 1))
-    for k, row in enumerate(imap_unordered(one, [(i, rates) for i in range(n)], workers)):
+    for k, row in enumerate(imap_unordered(one, [(name, i, rates) for i in range(n)],
+                                                  workers)):
         rows.append(row)
         if (k + 1) % 20 == 0:
-            print(f"[{time.perf_counter() - t0:6.0f} s] {k + 1}/{N}", flush=True)
+            print(f"[{time.perf_counter() - t0:6.0f} s] {k + 1}/{n}", flush=True)
     rows.sort(key=lambda r: r["run"])
     cont = [r["continuous"] for r in rows if r["continuous"].get("finite")]
-    out = {"command": "python analysis/sil_campaign.py", "date": time.strftime("%Y-%m-%d"),
-           "machine": f"{platform.machine()} {os.cpu_count()} cores",
-           "samples": ("hfvctl campaign --n 200 --seed 0 --cases hysteresis --controllers aatc "
-                       "--preset robust --dispersion 10%"),
+    out = {"command": "python analysis/sil_campaign.py"
+                      + ("" if name == "robust" else f" --law {name}"),
+           "date": time.strftime("%Y-%m-%d"),
+           "machine": f"{platform.machine()} {os.cpu_count()} cores", "law": name,
+           "samples": (f"hfvctl campaign --n 200 --seed 0 --cases hysteresis --controllers "
+                       f"{controller} --preset {preset} --dispersion 10%"),
            "rates_hz": rates, "lowest_nominal_rate_hz": lowest,
            "continuous": {"n": n, "finite": len(cont),
                           "chattering": sum(c["chattering"] for c in cont),
@@ -149,9 +164,10 @@ def main() -> int:
         return 0
     from hfvctl._io import atomic_write_text
 
-    atomic_write_text(OUT, json.dumps(out, indent=1, default=lambda v: None if isinstance(v, float)
+    out_path = RESULTS / out_name
+    atomic_write_text(out_path, json.dumps(out, indent=1, default=lambda v: None if isinstance(v, float)
                               and not math.isfinite(v) else v) + "\n")
-    print(f"wrote {OUT}")
+    print(f"wrote {out_path}")
     print(json.dumps({k: v for k, v in out.items() if k in ("continuous", "sil")}, indent=1))
     return 0
 

@@ -22,6 +22,17 @@ graph's operation count.
     python analysis/sil_rates.py            # ≈ 10 min on one core
     python analysis/sil_rates.py --summary  # the verdicts and margins, the runs as stored
     python analysis/sil_rates.py --bisect   # and the bisection below the lowest grid rate
+    python analysis/sil_rates.py --floor    # and `tuned`'s error floor (≈ 2 min)
+
+`tuned`'s error floor: its ι(t) → 0 makes the robust term a relay whose slope
+ς N̂²/ι(t) grows as t², so a sampled `tuned` law starts to chatter once that slope
+times the sample time passes a stability limit, at an onset time that grows as the
+rate does, and from then on tracks to a floor set by the sample time. Measured on the
+nominal 200 s climb at 4000 … 125 Hz in each case: the onset (the first command jump
+larger than the thresholds below) and the rms and max of e_V and e_h over [180, 200] s
+(a window, not the last sample, which is one draw of a chattering signal); the floor's
+slope is fitted over the rates whose runs start to chatter between 20 s and 180 s
+(earlier, the sampled loop is unstable from the start, not a relay's floor).
 
 The discrete-time disk margins at each rate (``hfvctl.export.sil.sampled_margins``: the
 sampled loop with the servo as a 0.03 s lag, linearised at the trim) explain the rates.
@@ -197,6 +208,54 @@ def _bisect(results: dict, steps: int = 4) -> None:
                               "probes": probes}
 
 
+FLOOR_RATES = (4000.0, 2000.0, 1000.0, 500.0, 250.0, 125.0)
+FLOOR_WINDOW = (180.0, 200.0)
+
+
+def _floor_run(case: str, rate: float) -> dict:
+    from hfvctl.export.sil import sil_run
+    from hfvctl.loop.closedloop import ClosedLoopSpec
+
+    r = sil_run(ClosedLoopSpec(actuators=case, **LAWS["tuned"]), rate=rate, t_final=200.0)
+    if not np.all(np.isfinite(r["V"])):
+        return {"finite": False}
+    t = r["t"]
+    jumps = np.zeros(t.size - 1, bool)
+    for name, limit in JUMP.items():
+        jumps |= np.abs(np.diff(r[name])) > limit
+    w = (t >= FLOOR_WINDOW[0]) & (t <= FLOOR_WINDOW[1])
+    out = {"finite": True,
+           "onset_s": float(t[1:][jumps][0]) if jumps.any() else None}
+    for e in ("e_V", "e_h"):
+        out[f"rms_{e}"] = float(np.sqrt(np.mean(r[e][w] ** 2)))
+        out[f"max_{e}"] = float(np.max(np.abs(r[e][w])))
+    return out
+
+
+def _floor(results: dict, rerun: bool = True) -> None:
+    """`tuned`'s error floor against the sample time (see the module's docstring);
+    ``rerun=False`` refits the runs stored."""
+    entry = results["laws"]["tuned"]
+    runs = ({c: {f"{r:g}": _floor_run(c, r) for r in FLOOR_RATES} for c in CASES} if rerun
+            else entry["error_floor"]["runs"])
+    slopes = {}
+    for c, rows in runs.items():
+        # the relay's chatter, not a loop the sample time destabilises from the start
+        chat = [float(r) for r, x in rows.items() if x.get("finite")
+                and x["onset_s"] is not None and 20.0 < x["onset_s"] < FLOOR_WINDOW[0]]
+        if len(chat) >= 2:
+            ts = np.log([1.0 / r for r in chat])
+            slopes[c] = {e: float(np.polyfit(ts, np.log([rows[f"{r:g}"][f"rms_{e}"]
+                                                         for r in chat]), 1)[0])
+                         for e in ("e_V", "e_h")} | {"rates_hz": chat}
+        else:
+            slopes[c] = None
+        print(f"floor {c}:", {r: (x.get("onset_s"), x.get("rms_e_V")) for r, x in rows.items()},
+              flush=True)
+    entry["error_floor"] = {"window_s": list(FLOOR_WINDOW), "rates_hz": list(FLOOR_RATES),
+                            "runs": runs, "slope_vs_sample_time": slopes}
+
+
 def _slope(rows: dict) -> float:
     rates = sorted(float(r) for r in rows if rows[r].get("finite"))
     ts = np.log([1.0 / r for r in rates])
@@ -216,12 +275,13 @@ def _write(results: dict) -> None:
 
 
 def main() -> int:
-    if "--summary" in sys.argv[1:] or "--bisect" in sys.argv[1:]:
+    if {"--summary", "--bisect", "--floor"} & set(sys.argv[1:]):
         results = json.loads(OUT.read_text())
         summarise(results)
         _margins(results)
         if "--bisect" in sys.argv[1:]:
             _bisect(results)
+        _floor(results, rerun="--floor" in sys.argv[1:])
         _write(results)
         return 0
     t0 = time.perf_counter()
@@ -239,6 +299,7 @@ def main() -> int:
     summarise(results)
     _margins(results)
     _bisect(results)
+    _floor(results)
     results["step_timing"] = _step_timing()
     results["wall_time_s"] = time.perf_counter() - t0
     _write(results)

@@ -72,9 +72,31 @@ def sil_rates(results: dict) -> dict[str, str]:
     return tables
 
 
-def sil_campaign(results: dict) -> str:
-    """The table of ``sil_campaign.json``: each loop over the 200 samples."""
-    data = results.get("sil_campaign")
+def tuned_floor(results: dict) -> str:
+    """`tuned`'s error floor (``sil_rates.json``: laws.tuned.error_floor)."""
+    floor = (results.get("sil_rates") or {}).get("laws", {}).get("tuned", {}).get("error_floor")
+    if not floor:
+        return ""
+    rates = [f"{r:g}" for r in floor["rates_hz"]]
+    rows = ["| case | | " + " | ".join(f"{r} Hz" for r in rates) + " | slope |",
+            "|---|---|" + "---|" * len(rates) + "---|"]
+    for case in CASES:
+        runs, fit = floor["runs"][case], floor["slope_vs_sample_time"][case]
+        onset = ["diverged" if not runs[r]["finite"] else
+                 "none" if runs[r]["onset_s"] is None else f"{runs[r]['onset_s']:.3g} s"
+                 for r in rates]
+        rms = ["" if not runs[r]["finite"] else f"{runs[r]['rms_e_V']:.2g}" for r in rates]
+        rows.append(f"| {case} | chatter from | " + " | ".join(onset) + " | |")
+        slope = (f"{fit['e_V']:.2f} ({', '.join(f'{r:g}' for r in fit['rates_hz'])} Hz)"
+                 if fit else "too few rates chatter")
+        rows.append("| | rms e_V [ft/s] | " + " | ".join(rms) + f" | {slope} |")
+    return "\n".join(rows)
+
+
+def sil_campaign(results: dict, key: str = "sil_campaign") -> str:
+    """The table of ``sil_campaign.json`` (or ``key``.json): each loop over the 200
+    samples."""
+    data = results.get(key)
     if not data:
         return ""
     rows = ["| loop | finite runs | chattering | \\|e_V(200)\\| p50 / p95 [ft/s] | "
@@ -95,4 +117,6 @@ def sil_campaign(results: dict) -> str:
 
 
 def all_tables(results: dict) -> dict:
-    return {"sil_rates": sil_rates(results), "sil_campaign": sil_campaign(results)}
+    return {"sil_rates": sil_rates(results), "sil_campaign": sil_campaign(results),
+            "sil_campaign_lqr": sil_campaign(results, "sil_campaign_lqr"),
+            "tuned_floor": tuned_floor(results)}

@@ -21,7 +21,7 @@ __all__ = ["build_export"]
 def build_export(out: str | os.PathLike[str], controller: str = "aatc",
                  preset="tuned", rate: float = 100.0, substeps: int | None = None,
                  name: str = "hfv_law", params=None, controller_kwargs=None,
-                 fmu: bool = False) -> list[Path]:
+                 fmu: bool = False, vehicle_fmu: str | None = None) -> list[Path]:
     """Export ``controller`` (``aatc``, ``catc``, ``lqr`` or ``MODULE:FUNCTION``) of
     ``preset`` at ``rate`` [Hz] into ``out``; returns the files written.
 
@@ -29,18 +29,22 @@ def build_export(out: str | os.PathLike[str], controller: str = "aatc",
     its step compared with the CasADi step at the initial state and at 64 random points
     near it (relative 1e-12): a ``ValueError`` otherwise, or if no C compiler exists.
     ``fmu``: also ``NAME.fmu`` (:func:`hfvctl.export.fmu.build_fmu`, FMPy needed).
+    ``vehicle_fmu``: an actuator case (``ideal``, ``deadzone``, ``hysteresis``); also
+    ``NAME_vehicle.fmu``, the vehicle and those actuators as a model-exchange FMU
+    (:func:`hfvctl.export.vehicle_fmu.build_vehicle_fmu`, FMPy needed).
     """
     from hfvctl.export.ccode import CLaw, c_compiler, compile_harness, compile_shared, write_c
     from hfvctl.export.discrete import discretise, flight_software, onboard_initial_state
+    from hfvctl.export.fmu import build_fmu, fmi_headers
+    from hfvctl.export.vehicle_fmu import build_vehicle_fmu
     from hfvctl.loop.closedloop import ClosedLoopSpec
 
     c_compiler()  # refused before any work
-    if fmu:
-        from hfvctl.export.fmu import build_fmu, fmi_headers
-
+    if fmu or vehicle_fmu is not None:
         fmi_headers()
     spec = ClosedLoopSpec(controller=controller, preset=preset, params=params,
-                          controller_kwargs=controller_kwargs)
+                          controller_kwargs=controller_kwargs,
+                          **({} if vehicle_fmu is None else {"actuators": vehicle_fmu}))
     sw = flight_software(spec)
     law = discretise(sw, rate, substeps, onboard_initial_state(spec, sw))
     out = Path(out)
@@ -55,6 +59,9 @@ def build_export(out: str | os.PathLike[str], controller: str = "aatc",
                              "(relative): not exported")
         if fmu:
             files.append(build_fmu(law, Path(tmp) / f"{name}.fmu", name))
+        if vehicle_fmu is not None:
+            files.append(build_vehicle_fmu(spec, Path(tmp) / f"{name}_vehicle.fmu",
+                                           f"{name}_vehicle"))
         out.mkdir(exist_ok=True)
         written = []
         for f in files:

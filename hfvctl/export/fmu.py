@@ -29,7 +29,7 @@ import zipfile
 from pathlib import Path
 from xml.sax.saxutils import escape
 
-__all__ = ["build_fmu", "fmi_headers"]
+__all__ = ["build_fmu", "package_fmu", "fmi_headers", "COMMON_C"]
 
 
 def fmi_headers() -> Path:
@@ -97,6 +97,49 @@ def _model_description(law, name: str, guid: str, fields) -> str:
 """
 
 
+#: The FMI 2.0 functions every hfvctl FMU defines alike (after its ``Instance`` type,
+#: which holds the callbacks as ``cb``, and an ``UNUSED`` macro): versions, logging,
+#: freeing, the value types it has none of, and the optional capabilities it declares
+#: it lacks.
+COMMON_C = r"""const char *fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
+const char *fmi2GetVersion(void) { return fmi2Version; }
+
+fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean on, size_t n, const fmi2String c2[])
+{ UNUSED(c); UNUSED(on); UNUSED(n); UNUSED(c2); return fmi2OK; }
+
+void fmi2FreeInstance(fmi2Component c)
+{ Instance *s = (Instance *) c; if (s) s->cb.freeMemory(s); }
+
+#define NO_VALUES(T, F) \
+fmi2Status F(fmi2Component c, const fmi2ValueReference vr[], size_t n, T v[]) \
+{ UNUSED(c); UNUSED(vr); UNUSED(v); return n ? fmi2Error : fmi2OK; }
+NO_VALUES(fmi2Integer, fmi2GetInteger)
+NO_VALUES(fmi2Boolean, fmi2GetBoolean)
+NO_VALUES(fmi2String, fmi2GetString)
+NO_VALUES(const fmi2Integer, fmi2SetInteger)
+NO_VALUES(const fmi2Boolean, fmi2SetBoolean)
+NO_VALUES(const fmi2String, fmi2SetString)
+
+fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *st)
+{ UNUSED(c); UNUSED(st); return fmi2Error; }
+fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate st)
+{ UNUSED(c); UNUSED(st); return fmi2Error; }
+fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *st)
+{ UNUSED(c); UNUSED(st); return fmi2Error; }
+fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate st, size_t *n)
+{ UNUSED(c); UNUSED(st); UNUSED(n); return fmi2Error; }
+fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate st, fmi2Byte b[], size_t n)
+{ UNUSED(c); UNUSED(st); UNUSED(b); UNUSED(n); return fmi2Error; }
+fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte b[], size_t n,
+                                   fmi2FMUstate *st)
+{ UNUSED(c); UNUSED(b); UNUSED(n); UNUSED(st); return fmi2Error; }
+fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference u[],
+    size_t nu, const fmi2ValueReference z[], size_t nz, const fmi2Real du[], fmi2Real dz[])
+{ UNUSED(c); UNUSED(u); UNUSED(nu); UNUSED(z); UNUSED(nz); UNUSED(du); UNUSED(dz);
+   return fmi2Error; }
+"""
+
+
 def _fmu_c(law, name: str, guid: str) -> str:
     up = name.upper()
     return f"""/* fmu.c: FMI 2.0 co-simulation around {name}.c (see {name}.h), by hfvctl. */
@@ -121,12 +164,7 @@ typedef struct {{
 
 #define UNUSED(x) (void) (x)
 
-const char *fmi2GetTypesPlatform(void) {{ return fmi2TypesPlatform; }}
-const char *fmi2GetVersion(void) {{ return fmi2Version; }}
-
-fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean on, size_t n, const fmi2String c2[])
-{{ UNUSED(c); UNUSED(on); UNUSED(n); UNUSED(c2); return fmi2OK; }}
-
+{COMMON_C}
 fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2String guid,
                               fmi2String location, const fmi2CallbackFunctions *functions,
                               fmi2Boolean visible, fmi2Boolean loggingOn)
@@ -144,9 +182,6 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
     s->initialised = 0;
     return s;
 }}
-
-void fmi2FreeInstance(fmi2Component c)
-{{ Instance *s = (Instance *) c; if (s) s->cb.freeMemory(s); }}
 
 fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean tolDefined, fmi2Real tol,
                                fmi2Real start, fmi2Boolean stopDefined, fmi2Real stop)
@@ -209,33 +244,6 @@ fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n,
     return fmi2OK;
 }}
 
-#define NO_VALUES(T, F) \\
-fmi2Status F(fmi2Component c, const fmi2ValueReference vr[], size_t n, T v[]) \\
-{{ UNUSED(c); UNUSED(vr); UNUSED(v); return n ? fmi2Error : fmi2OK; }}
-NO_VALUES(fmi2Integer, fmi2GetInteger)
-NO_VALUES(fmi2Boolean, fmi2GetBoolean)
-NO_VALUES(fmi2String, fmi2GetString)
-NO_VALUES(const fmi2Integer, fmi2SetInteger)
-NO_VALUES(const fmi2Boolean, fmi2SetBoolean)
-NO_VALUES(const fmi2String, fmi2SetString)
-
-fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *st)
-{{ UNUSED(c); UNUSED(st); return fmi2Error; }}
-fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate st)
-{{ UNUSED(c); UNUSED(st); return fmi2Error; }}
-fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *st)
-{{ UNUSED(c); UNUSED(st); return fmi2Error; }}
-fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate st, size_t *n)
-{{ UNUSED(c); UNUSED(st); UNUSED(n); return fmi2Error; }}
-fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate st, fmi2Byte b[], size_t n)
-{{ UNUSED(c); UNUSED(st); UNUSED(b); UNUSED(n); return fmi2Error; }}
-fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte b[], size_t n,
-                                   fmi2FMUstate *st)
-{{ UNUSED(c); UNUSED(b); UNUSED(n); UNUSED(st); return fmi2Error; }}
-fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference u[],
-    size_t nu, const fmi2ValueReference z[], size_t nz, const fmi2Real du[], fmi2Real dz[])
-{{ UNUSED(c); UNUSED(u); UNUSED(nu); UNUSED(z); UNUSED(nz); UNUSED(du); UNUSED(dz);
-   return fmi2Error; }}
 fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference vr[],
     size_t n, const fmi2Integer order[], const fmi2Real v[])
 {{ UNUSED(c); UNUSED(vr); UNUSED(n); UNUSED(order); UNUSED(v); return fmi2Error; }}
@@ -276,31 +284,44 @@ def build_fmu(law, out: str | os.PathLike[str], name: str = "hfv_law") -> Path:
     """Write ``out`` (a ``.fmu`` path) for ``law``: the sources, the Linux 64-bit binary
     compiled with :data:`hfvctl.export.ccode.CFLAGS`, the model description. Written
     whole (temporary file, then rename)."""
-    from hfvctl._io import atomic_write
-    from hfvctl.export.ccode import CFLAGS, _fields, _run, c_compiler, write_c
+    from hfvctl.export.ccode import _fields, write_c
 
-    headers = fmi_headers()
-    out = Path(out)
+    fmi_headers()
     guid = str(uuid.uuid5(uuid.NAMESPACE_URL, f"hfvctl:{name}:{law.rate!r}:"
                           f"{law.parameters.tobytes().hex()}"))
     with tempfile.TemporaryDirectory() as tmp:
-        root = Path(tmp) / "fmu"
-        src = root / "sources"
+        src = Path(tmp) / "sources"
         write_c(law, src, name)
         (src / f"{name}_harness.c").unlink()
         (src / "fmu.c").write_text(_fmu_c(law, name, guid))
-        for h in ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h"):
-            shutil.copy(headers / h, src / h)
-        (root / "modelDescription.xml").write_text(
-            _model_description(law, name, guid, _fields(law)))
-        binary = root / "binaries" / "linux64" / f"{name}.so"
-        binary.parent.mkdir(parents=True)
-        _run([c_compiler(), *CFLAGS, "-fPIC", "-shared", f"-I{src}", str(src / "fmu.c"),
-              "-o", str(binary), "-lm"])
-        tmp_fmu = Path(tmp) / f"{name}.fmu"
-        with zipfile.ZipFile(tmp_fmu, "w", zipfile.ZIP_DEFLATED) as z:
+        return package_fmu(Path(tmp), name, _model_description(law, name, guid, _fields(law)),
+                           out)
+
+
+def package_fmu(root: Path, name: str, model_description: str,
+                out: str | os.PathLike[str]) -> Path:
+    """Zip the FMU in ``root`` (whose ``sources`` hold ``fmu.c`` and what it includes)
+    into ``out``: the FMI headers added to the sources, ``modelDescription.xml``, the
+    Linux 64-bit binary compiled with :data:`hfvctl.export.ccode.CFLAGS` (any warning an
+    error). Written whole (temporary file, then rename)."""
+    from hfvctl._io import atomic_write
+    from hfvctl.export.ccode import CFLAGS, _run, c_compiler
+
+    headers, compiler = fmi_headers(), c_compiler()
+    src = root / "sources"
+    for h in ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h"):
+        shutil.copy(headers / h, src / h)
+    (root / "modelDescription.xml").write_text(model_description)
+    binary = root / "binaries" / "linux64" / f"{name}.so"
+    binary.parent.mkdir(parents=True)
+    _run([compiler, *CFLAGS, "-fPIC", "-shared", f"-I{src}", str(src / "fmu.c"), "-o",
+          str(binary), "-lm"])
+    with tempfile.TemporaryDirectory() as tmp:
+        packed = Path(tmp) / f"{name}.fmu"
+        with zipfile.ZipFile(packed, "w", zipfile.ZIP_DEFLATED) as z:
             for p in sorted(root.rglob("*")):
                 if p.is_file():
                     z.write(p, p.relative_to(root).as_posix())
-        atomic_write(out, lambda tmp_path: shutil.copyfile(tmp_fmu, tmp_path))
+        out = Path(out)
+        atomic_write(out, lambda tmp_path: shutil.copyfile(packed, tmp_path))
     return out

@@ -24,7 +24,7 @@ def cmd_export(args) -> int:
     written = build_export(args.out, controller=args.controller, preset=args.preset,
                            rate=args.rate, substeps=args.substeps, name=args.name,
                            params=_params(args), controller_kwargs=_controller_kwargs(args),
-                           fmu=args.fmu)
+                           fmu=args.fmu, vehicle_fmu=args.vehicle_fmu)
     for path in written:
         print(f"wrote {path}")
     return 0
@@ -46,5 +46,9 @@ def add_parser(sub) -> None:
     sp.add_argument("--params", help="vehicle parameter file of the design model (.toml)")
     sp.add_argument("--fmu", action="store_true",
                     help="also NAME.fmu: FMI 2.0 co-simulation, Linux 64-bit (needs FMPy)")
+    sp.add_argument("--vehicle-fmu", choices=("ideal", "deadzone", "hysteresis"),
+                    metavar="CASE", help="also NAME_vehicle.fmu: the vehicle with the actuators "
+                    "of CASE (ideal, deadzone, hysteresis) as an FMI 2.0 model-exchange FMU "
+                    "(needs FMPy)")
     sp.add_argument("--out", required=True, help="output directory")
     sp.set_defaults(func=cmd_export)
