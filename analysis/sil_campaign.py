@@ -165,8 +165,9 @@ def main() -> int:
     from hfvctl._io import atomic_write_text
 
     out_path = RESULTS / out_name
-    atomic_write_text(out_path, json.dumps(out, indent=1, default=lambda v: None if isinstance(v, float)
-                              and not math.isfinite(v) else v) + "\n")
+    atomic_write_text(out_path, json.dumps(
+        out, indent=1, default=lambda v: None if isinstance(v, float) and not math.isfinite(v)
+        else v) + "\n")
     print(f"wrote {out_path}")
     print(json.dumps({k: v for k, v in out.items() if k in ("continuous", "sil")}, indent=1))
     return 0

@@ -116,7 +116,106 @@ def sil_campaign(results: dict, key: str = "sil_campaign") -> str:
     return "\n".join(rows)
 
 
+def limit_sensitivity(results: dict) -> str:
+    """The bounds against the sensors (``disturbance_limit.json``)."""
+    data = (results.get("disturbance_limit") or {}).get("sensitivity")
+    if not data:
+        return ""
+    rows = ["| sensors | σ_V [ft/s] | σ_h [ft] | σ_γ [rad] | σ_θ [rad] | σ_Q [rad/s] | "
+            "information bound, rms e_h [ft] | LQG optimum, rms e_h [ft] | rms e_V [ft/s] | "
+            "p95 max \\|e_h\\| [ft] |", "|---|---|---|---|---|---|---|---|---|---|"]
+    for name, r in data["sensors"].items():
+        s = r["sensors"]
+        rows.append(f"| {name} | {s['V']:.3g} | {s['h']:.3g} | {s['gamma']:.1e} | "
+                    f"{s['theta']:.1e} | {s['Q']:.1e} | {r['estimation_e_h_rms']:.3f} | "
+                    f"{r['lqg_optimum_e_h_rms']:.3f} | {r['lqg_optimum_e_V_rms']:.1e} | "
+                    + (f"{r['lqg_optimum_p95_max_e_h_seed_0']:.2f} |"
+                       if "lqg_optimum_p95_max_e_h_seed_0" in r else " |"))
+    return "\n".join(rows)
+
+
+def limit_pareto(results: dict) -> str:
+    """e_h against e_V as the velocity weight changes (``disturbance_limit.json``)."""
+    data = (results.get("disturbance_limit") or {}).get("sensitivity")
+    if not data:
+        return ""
+    rows = ["| velocity weight [ft²/(ft/s)²] | rms e_h [ft] | rms e_V [ft/s] |",
+            "|---|---|---|"]
+    for w, r in data["velocity_weight"].items():
+        rows.append(f"| {w} | {r['e_h_rms']:.3f} | {r['e_V_rms']:.2g} |")
+    return "\n".join(rows)
+
+
+def limit_grid(results: dict) -> str:
+    """The LQG/LTR designs of the grid with their margins and activity."""
+    data = (results.get("disturbance_limit") or {}).get("achievable")
+    if not data:
+        return ""
+    rows = ["| ρ | recovery | rms e_h [ft] | rms e_V [ft/s] | rms δe_cmd [deg] | rms Φ_cmd | "
+            "disk margin δe / Φ / both | admissible |", "|---|---|---|---|---|---|---|---|"]
+    import math
+
+    for g in data["grid"]:
+        r, m = g["rms"], g["margins"]
+        rows.append(f"| {g['rho']:g} | {g['ltr']:g} | {r['e_h']:.3f} | {r['e_V']:.2g} | "
+                    f"{math.degrees(r['delta_e_cmd']):.2f} | {r['Phi_cmd']:.3f} | "
+                    f"{m['delta_e']:.2f} / {m['Phi']:.2f} / {m['simultaneous']:.2f} | "
+                    f"{'yes' if g['admissible'] else ''} |")
+    return "\n".join(rows)
+
+
+def internal_model(results: dict) -> str:
+    """The internal-model table of ``internal_model.json``: each law, each disturbance."""
+    data = results.get("internal_model")
+    if not data:
+        return ""
+    laws = list(data)
+    freqs = data[laws[0]]["frequencies_hz"]
+    rows = ["| law | disturbance | constant | step at 20 s | "
+            + " | ".join(f"{f:g} Hz" for f in freqs) + " | exceeds from |",
+            "|---|---|---|---|" + "---|" * len(freqs) + "---|"]
+
+    def verdict(r):
+        if not r.get("ok"):
+            return "diverged"
+        return (f"{'yes' if r['converged'] else 'no'} ({r['e_V_end']:.0e}, "
+                f"{r['e_h_end']:.0e})").replace("e-0", "e-")
+
+    for law in laws:
+        table = data[law]["table"]
+        for signal in ("d_V", "d_gamma", "d_Q"):
+            t = table[signal]
+            cells = [("diverged" if not r.get("ok") else
+                      f"{r['e_V_amplitude']:.0e} / {r['e_h_amplitude']:.2g}".replace("e-0", "e-"))
+                     for r in t["sinusoid"]]
+            low = t["lowest_frequency_exceeding_hz"]
+            rows.append(f"| {LAW_NAMES.get(law, law)} | {signal} ({t['magnitude']:g} "
+                        f"{t['unit']}) | {verdict(t['constant'])} | {verdict(t['step'])} | "
+                        + " | ".join(cells) + f" | {'none' if low is None else f'{low:g} Hz'} |")
+    return "\n".join(rows)
+
+
+def observer_sweep(results: dict) -> str:
+    """The observer-based AATC's bandwidth grid beside `robust` (``observer_sweep.json``)."""
+    data = results.get("observer_sweep")
+    if not data:
+        return ""
+    rows = ["| design | ω_V | ω_γ | ω_Q | rms e_h [ft] | max \\|e_h\\| [ft] | rms e_V [ft/s] |",
+            "|---|---|---|---|---|---|---|"]
+    for d in data["designs"]:
+        w = d["design"]
+        name, bw = (("`robust`", ("", "", "")) if w == "robust" else
+                    ("observer", (f"{w['omega_V']:g}", f"{w['omega_gamma']:g}",
+                                  f"{w['omega_Q']:g}")))
+        rows.append(f"| {name} | {' | '.join(bw)} | {d['rms_e_h_mean']:.3f} | "
+                    f"{d['max_e_h_mean']:.2f} | {d['rms_e_V_mean']:.4f} |")
+    return "\n".join(rows)
+
+
 def all_tables(results: dict) -> dict:
     return {"sil_rates": sil_rates(results), "sil_campaign": sil_campaign(results),
             "sil_campaign_lqr": sil_campaign(results, "sil_campaign_lqr"),
-            "tuned_floor": tuned_floor(results)}
+            "tuned_floor": tuned_floor(results), "limit_sensitivity": limit_sensitivity(results),
+            "limit_pareto": limit_pareto(results), "limit_grid": limit_grid(results),
+            "internal_model": internal_model(results),
+            "observer_sweep": observer_sweep(results)}

@@ -582,7 +582,8 @@ def _scheduled(y0, a, dV, dh):
     return y0 + (a[0] * dV + a[1] * dh + a[2] * dV * dV + a[3] * dV * dh + a[4] * dh * dh)
 
 
-def controller_law(t, V, h, gamma, theta, Q, V_ref, h_ref, h_ref_dot, xc, C):
+def controller_law(t, V, h, gamma, theta, Q, V_ref, h_ref, h_ref_dot, xc, C,
+                   offsets=(0.0, 0.0, 0.0)):
     """Evaluate the back-stepping law once (pure function, elementwise).
 
     Parameters
@@ -596,6 +597,9 @@ def controller_law(t, V, h, gamma, theta, Q, V_ref, h_ref, h_ref_dot, xc, C):
     xc : sequence
         Controller states in :data:`CONTROLLER_STATES` order.
     C : ControllerConstants
+    offsets : sequence of 3
+        Added to Φ_cmd, χ_θ and δe_cmd (the compensation of an observer-based law,
+        :mod:`hfvctl.blocks.observer`; zero for AATC and CATC).
 
     Returns
     -------
@@ -622,7 +626,7 @@ def controller_law(t, V, h, gamma, theta, Q, V_ref, h_ref, h_ref_dot, xc, C):
 
     e_V = V - V_ref
     u_V, eh_V = _stage(e_V, xc[0], xc[1], np.maximum(iota, C.iota_floor[0]), 0, C)
-    Phi_cmd = Phi_ff + u_V
+    Phi_cmd = Phi_ff + u_V + offsets[0]
 
     e_h = h - h_ref
     u_h, eh_h = _stage(e_h, xc[2], xc[3], np.maximum(iota, C.iota_floor[1]), 1, C)
@@ -633,14 +637,14 @@ def controller_law(t, V, h, gamma, theta, Q, V_ref, h_ref, h_ref_dot, xc, C):
 
     e_gamma = gamma - chi_gamma
     u_g, eh_g = _stage(e_gamma, xc[4], xc[5], np.maximum(iota, C.iota_floor[2]), 2, C)
-    chi_theta = alpha_ff + u_g
+    chi_theta = alpha_ff + u_g + offsets[1]
 
     e_theta = theta - chi_theta
     chi_Q, eh_t = _stage(e_theta, xc[6], xc[7], np.maximum(iota, C.iota_floor[3]), 3, C)
 
     e_Q = Q - chi_Q
     u_Q, eh_Q = _stage(e_Q, xc[8], xc[9], np.maximum(iota, C.iota_floor[4]), 4, C)
-    delta_e_cmd = delta_e_ff + u_Q
+    delta_e_cmd = delta_e_ff + u_Q + offsets[2]
 
     outputs = (Phi_cmd, delta_e_cmd, e_V, e_h, e_gamma, e_theta, e_Q,
                chi_gamma, chi_theta, chi_Q, xc[1], xc[3], xc[5], xc[7], xc[9])
