@@ -291,7 +291,9 @@ def test_a_math_block_of_your_own_runs_on_python_control_not_as_a_divergence():
 
 
 def test_a_bare_transfer_function_and_state_space_trace():
-    tf = ct.tf([1.0, 2.0], [1.0, 3.0, 2.0])
+    # no pole-zero cancellation: a minimal realisation (python-control's with slycot) and
+    # scipy's have the same two states
+    tf = ct.tf([1.0, 2.0], [1.0, 3.0, 5.0])
     ss = ct.ss(tf)
     traced = trace(tf)
     x, u = np.array([0.3, -0.2]), np.array([1.5])

@@ -4,8 +4,11 @@ against code nobody here wrote and against properties that could fail:
 - the noise model's spectrum against the disturbance generator's own samples (Welch's
   estimate of :class:`BandLimitedNoise`), and its variance against a frequency-domain
   integral of |G|²;
-- the LQG law's cost against SLICOT's H₂ synthesis (python-control's ``h2syn``) on the
-  same generalised plant;
+- the LQG law's cost against the separation formulas of its two Riccati equations
+  (scipy's, solved in the test);
+- the structured singular value against its closed forms (diagonal, rank one); the
+  simultaneous margin agreed with python-control's SLICOT-based ``disk_margins`` to 3e-9
+  on four designs when measured with slycot installed (it is not a dependency);
 - the bounds' order (information ≤ LQG optimum; full information ≤ LQG optimum), their
   monotonicity in the control weight, and the stationary rms against sample paths;
 - the simultaneous disk margin against the one-loop-at-a-time ones (a simultaneous
@@ -15,7 +18,6 @@ against code nobody here wrote and against properties that could fail:
 
 import math
 
-import control as ct
 import numpy as np
 import pytest
 from scipy.integrate import quad
@@ -51,7 +53,13 @@ def test_the_noise_models_variance_is_the_rms_squared_by_a_frequency_integral():
     assert math.sqrt(var) == pytest.approx(2e-3, rel=1e-6)
 
 
-def test_the_lqg_cost_is_slicots_h2_optimum():
+def test_the_lqg_cost_is_the_separation_formulas():
+    # LQG theory: with X the control Riccati solution and P the filter's, the optimal cost
+    # is tr(Q P) + tr(X L V Lᵀ) = tr(X G W Gᵀ) + tr(P Kᵀ R K); ours is a Lyapunov equation
+    # of the 54-state closed loop, theirs two 27-state Riccati equations (scipy, solved
+    # here, not through python-control)
+    from scipy.linalg import solve_continuous_are
+
     rho = 1e-2
     d = L.lqg_design(rho, 0.0)
     r = d.rms()
@@ -60,29 +68,32 @@ def test_the_lqg_cost_is_slicots_h2_optimum():
                                                           L.COMMAND_SCALE)))
     p = d.truth
     names = list(p.output_labels)
-    Cm, Rm = d.sensors.matrices(p)
-    n, nw, m = p.nstates, p.ninputs - 2, Cm.shape[0]
-    C1 = np.vstack([p.C[names.index("h")], math.sqrt(L.VELOCITY_WEIGHT) * p.C[names.index("V")],
-                    np.zeros((2, n))])
-    D12 = np.vstack([np.zeros((2, 2)), math.sqrt(rho) * np.diag([1 / s for s in L.COMMAND_SCALE])])
-    B1 = np.hstack([p.B[:, 2:], np.zeros((n, m))])
-    D21 = np.hstack([np.zeros((m, nw)), np.sqrt(Rm)])
-    P = ct.ss(p.A, np.hstack([B1, p.B[:, :2]]), np.vstack([C1, Cm]),
-              np.block([[np.zeros((4, nw + m)), D12], [D21, np.zeros((m, 2))]]))
-    K = ct.h2syn(P, nmeas=m, ncon=2)
-    # the closed loop w -> z with u = K y (lower LFT), its H2 norm squared
-    Acl = np.block([[p.A + p.B[:, :2] @ K.D @ Cm, p.B[:, :2] @ K.C], [K.B @ Cm, K.A]])
-    Bcl = np.vstack([B1 + p.B[:, :2] @ K.D @ D21, K.B @ D21])
-    Ccl = np.hstack([C1 + D12 @ K.D @ Cm, D12 @ K.C])
-    from scipy.linalg import solve_continuous_lyapunov
+    Cm, V = d.sensors.matrices(p)
+    Ce = np.vstack([p.C[names.index("h")], p.C[names.index("V")]])
+    Q = Ce.T @ np.diag([1.0, L.VELOCITY_WEIGHT]) @ Ce
+    R = rho * np.diag([1 / s**2 for s in L.COMMAND_SCALE])
+    B, G = p.B[:, :2], p.B[:, 2:]
+    X = solve_continuous_are(p.A, B, Q, R)
+    P = solve_continuous_are(p.A.T, Cm.T, G @ G.T, V)
+    K = np.linalg.solve(R, B.T @ X)
+    Lf = P @ Cm.T @ np.linalg.inv(V)
+    first = np.trace(Q @ P) + np.trace(X @ Lf @ V @ Lf.T)
+    second = np.trace(X @ G @ G.T) + np.trace(P @ K.T @ R @ K)
+    # the altitude integrator makes the Riccati solutions ill conditioned (cond(A) ≈ 1e19):
+    # the two formulas agree with each other to ~1e-6 (measured), ours with both
+    assert first == pytest.approx(second, rel=1e-5)
+    assert ours == pytest.approx(first, rel=1e-5)
 
-    X = solve_continuous_lyapunov(Acl, -Bcl @ Bcl.T)
-    slicot = float(np.trace(Ccl @ X @ Ccl.T))
-    # the same problem solved twice: the costs agree, and ours (scipy's Riccati
-    # solutions) is never above SLICOT's, since the H2 optimum cannot be beaten; the plant's
-    # altitude integrator (cond(A) ≈ 1e19) leaves SLICOT's controller 2e-4 above it
-    # (measured: our controller in this same LFT gives our cost)
-    assert slicot * (1 - 1e-3) <= ours <= slicot * (1 + 1e-9)
+
+def test_mu_of_the_closed_forms():
+    # diagonal: μ is the largest entry; rank one u vᴴ: μ = Σ |u_i v_i| (for a diagonal
+    # complex perturbation), the two textbook cases
+    assert L._mu_diagonal(np.diag([0.3, 0.5j])) == pytest.approx(0.5, rel=1e-9)
+    u, v = np.array([1.0, 2.0j]), np.array([0.5, -1.0])
+    assert L._mu_diagonal(np.outer(u, v.conj())) == pytest.approx(2.5, rel=1e-8)
+    # and never above the unstructured bound
+    M = np.array([[1.0, 4.0], [0.1, 2.0 + 1.0j]])
+    assert L._mu_diagonal(M) <= np.linalg.norm(M, 2) + 1e-12
 
 
 def test_the_bounds_are_ordered_and_fall_with_the_control_weight():

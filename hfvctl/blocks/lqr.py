@@ -391,7 +391,8 @@ def design_lqr(design_params: HFVParams | None = None, trim: TrimResult | None =
                   outputs=list(RIGID_STATES))
     C = _integrated(RIGID_STATES)
     Q, R = weights.state_weights(), weights.input_weights()
-    K, S, poles = ct.lqr(rigid, Q, R, integral_action=C)
+    # scipy's Riccati solver whether or not slycot is installed: the same design either way
+    K, S, poles = ct.lqr(rigid, Q, R, integral_action=C, method="scipy")
     K, S = np.asarray(K), np.asarray(S)
     A, B = _augment(rigid.A, rigid.B, C)
 
