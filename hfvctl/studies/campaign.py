@@ -66,7 +66,8 @@ from hfvctl.studies.settings import RunSettings, spec_toml, with_run_settings
 
 __all__ = ["CampaignSpec", "CampaignStore", "run_record", "run_campaign",
            "summarize", "summarize_store", "summary_table", "read_rows", "finish", "ROW_COLUMNS",
-           "sample_record", "variate_record", "result_row", "ACCURATE_E_V", "HISTORY_RUNS"]
+           "sample_record", "variate_record", "result_row", "ACCURATE_E_V", "HISTORY_RUNS",
+           "wilson_interval", "INTERVAL_METHOD", "PCT_FIELDS"]
 
 #: ``|e_V(t_final)|`` at or below this [ft/s], with no chattering, counts as accurate tracking.
 ACCURATE_E_V = 1e-3
@@ -636,6 +637,48 @@ def read_rows(path: str | os.PathLike[str]) -> list[dict]:
 
 # ------------------------------------------------------------------ summary
 
+#: How :func:`wilson_interval` is named in ``summary.json`` and the tables.
+INTERVAL_METHOD = "Wilson score, 95 %"
+#: The percentages of a summary group that get a 95 % interval (``interval_95``).
+PCT_FIELDS = ("pct_ok", "pct_diverged", "pct_no_trim", "pct_accurate_velocity",
+              "pct_chattering")
+
+
+def wilson_interval(k: int, n: int, confidence: float = 0.95) -> tuple[float, float]:
+    """The Wilson score interval of a binomial proportion ``k / n`` (as fractions).
+
+    scipy's :meth:`scipy.stats.binomtest` ``proportion_ci(method="wilson")``: unlike
+    the normal approximation it stays inside [0, 1] and is not empty at ``k = 0`` or
+    ``k = n`` (at k = 0 its upper end is z² / (n + z²), 1.88 % for n = 200).
+
+    Parameters
+    ----------
+    k : int
+        Successes, 0 ≤ k ≤ n.
+    n : int
+        Trials, ≥ 1.
+    confidence : float
+        Confidence level, in (0, 1).
+
+    Examples
+    --------
+    >>> from hfvctl.studies.campaign import wilson_interval
+    >>> [round(100 * x, 3) for x in wilson_interval(0, 200)]
+    [0.0, 1.885]
+    """
+    from scipy.stats import binomtest
+
+    for name, v in (("k", k), ("n", n)):
+        if isinstance(v, bool) or not isinstance(v, (int, np.integer)):
+            raise ValueError(f"{name} must be an integer, got {v!r}")
+    if n < 1 or not 0 <= k <= n:
+        raise ValueError(f"a proportion needs n >= 1 and 0 <= k <= n, got k = {k!r}, n = {n!r}")
+    if not (isinstance(confidence, (int, float)) and 0.0 < confidence < 1.0):
+        raise ValueError(f"confidence must be in (0, 1), got {confidence!r}")
+    ci = binomtest(int(k), int(n)).proportion_ci(confidence_level=confidence, method="wilson")
+    return float(ci.low), float(ci.high)
+
+
 def _quantiles(values) -> dict[str, float | None]:
     v = np.asarray([x for x in values if x is not None and math.isfinite(x)], dtype=float)
     if not v.size:
@@ -650,7 +693,9 @@ def _abs(x):
 
 def summarize(rows: Iterable[dict]) -> dict:
     """Per ``case/controller``: counts, % ok / diverged / no_trim / accurate / chattering,
-    and the 5, 50, 95 % quantiles of |e_V(T)|, |e_h(T)|, max |e_h| after 20 s (ok runs).
+    each with its 95 % Wilson score interval (``interval_95``: ``{pct field: [low, high]}``
+    in percent, :func:`wilson_interval`; ``interval_method`` names it), and the 5, 50,
+    95 % quantiles of |e_V(T)|, |e_h(T)|, max |e_h| after 20 s (ok runs).
 
     For rows in memory; :func:`summarize_store` computes the same from a store, streaming.
     """
@@ -663,18 +708,27 @@ def summarize(rows: Iterable[dict]) -> dict:
         ok = [r for r in rs if r["status"] == "ok"]
         accurate = [r for r in ok if r["e_V_final"] is not None
                     and abs(r["e_V_final"]) <= ACCURATE_E_V and not r["chattering"]]
-        out[key] = {
-            "runs": n,
-            "pct_ok": 100.0 * len(ok) / n,
-            "pct_diverged": 100.0 * sum(r["status"] in ("diverged", "failed") for r in rs) / n,
-            "pct_no_trim": 100.0 * sum(r["status"] == "no_trim" for r in rs) / n,
-            "pct_accurate_velocity": 100.0 * len(accurate) / n,
-            "pct_chattering": 100.0 * sum(bool(r["chattering"]) for r in rs) / n,
+        out[key] = {"runs": n, **_percentages(n, {
+            "pct_ok": len(ok),
+            "pct_diverged": sum(r["status"] in ("diverged", "failed") for r in rs),
+            "pct_no_trim": sum(r["status"] == "no_trim" for r in rs),
+            "pct_accurate_velocity": len(accurate),
+            "pct_chattering": sum(bool(r["chattering"]) for r in rs)}),
             "abs_e_V_final": _quantiles(_abs(r["e_V_final"]) for r in ok),
             "abs_e_h_final": _quantiles(_abs(r["e_h_final"]) for r in ok),
             "max_abs_e_h_after_20s": _quantiles(r["max_abs_e_h_after_20s"] for r in ok),
         }
     return out
+
+
+def _percentages(n: int, counts: Mapping[str, int]) -> dict:
+    """A group's ``pct_*`` from its counts, each with its 95 % Wilson interval
+    (``interval_95``, in percent) and the interval's name: one code path for
+    :func:`summarize` and :func:`summarize_store`, so they agree to the bit."""
+    return {**{name: 100.0 * int(counts[name]) / n for name in PCT_FIELDS},
+            "interval_95": {name: [100.0 * x for x in wilson_interval(int(counts[name]), n)]
+                            for name in PCT_FIELDS},
+            "interval_method": INTERVAL_METHOD}
 
 
 _QUANTILE_COLUMNS = (("abs_e_V_final", "e_V_final"), ("abs_e_h_final", "e_h_final"),
@@ -731,12 +785,9 @@ def summarize_store(store: CampaignStore) -> dict:
         for case, ctrl, n, ok, div, no_trim, accurate, chat in sorted(
                 groups, key=lambda g: f"{g[0]}/{g[1]}"):
             out[f"{case}/{ctrl}"] = {
-                "runs": n,
-                "pct_ok": 100.0 * ok / n,
-                "pct_diverged": 100.0 * div / n,
-                "pct_no_trim": 100.0 * no_trim / n,
-                "pct_accurate_velocity": 100.0 * accurate / n,
-                "pct_chattering": 100.0 * chat / n,
+                "runs": n, **_percentages(n, {
+                    "pct_ok": ok, "pct_diverged": div, "pct_no_trim": no_trim,
+                    "pct_accurate_velocity": accurate, "pct_chattering": chat}),
                 **{name: _store_quantiles(db, case, ctrl, f"v{i}")
                    for i, (name, _) in enumerate(_QUANTILE_COLUMNS)},
             }
@@ -764,7 +815,22 @@ def summary_table(summary: dict) -> str:
                      f"{s['pct_no_trim']:>8.0f}{s['pct_accurate_velocity']:>7.0f}"
                      f"{s['pct_chattering']:>6.0f}  "
                      + "  ".join(f"{x:<{w}}" for x, w in zip(qs, widths)).rstrip())
+        ci = s.get("interval_95")
+        if ci:  # a summary written before the intervals has none
+            lines.append(f"{'':<{name_w}}  95 % Wilson interval, % (n = {s['runs']}): "
+                         + ", ".join(
+                             f"{_SHORT[f]} {_pct(ci[f][0])}–{_pct(ci[f][1])}"
+                             for f in PCT_FIELDS if f in ci))
     return "\n".join(line.rstrip() for line in lines)
+
+
+_SHORT = {"pct_ok": "ok", "pct_diverged": "div", "pct_no_trim": "notrim",
+          "pct_accurate_velocity": "accur", "pct_chattering": "chat"}
+
+
+def _pct(x: float) -> str:
+    # one decimal, but 0 and 100 as themselves: the bounds k = 0, k = n are exact
+    return f"{x:.0f}" if x in (0.0, 100.0) else f"{x:.1f}"
 
 
 def burst_correlations(rows: list[dict], controller: str = "aatc", top: int = 8

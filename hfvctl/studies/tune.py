@@ -67,7 +67,7 @@ from hfvctl.blocks.controllers import (
     preset_to_dict,
 )
 from hfvctl.loop.closedloop import check_controller_kwargs
-from hfvctl.studies.campaign import CampaignSpec, variate_record
+from hfvctl.studies.campaign import CampaignSpec, variate_record, wilson_interval
 from hfvctl.studies.dispersions import (
     DispersionSpec,
     sample_generator,
@@ -759,6 +759,16 @@ class Scores:
     """What the optimiser minimises."""
     worst_rho: float
     """The smallest ρ over the models."""
+    interval_95: tuple[float, float] = field(init=False)
+    """95 % Wilson score interval of ``n_meeting / n``, in percent ``(low, high)``
+    (:func:`hfvctl.studies.campaign.wilson_interval`; NaN without models). Meaningful
+    for held-out models, drawn independently of the tune; the training models are the
+    ones the search fitted, so their fraction is biased upwards whatever its interval."""
+
+    def __post_init__(self) -> None:
+        low, high = (wilson_interval(int(self.n_meeting), int(self.n)) if self.n >= 1
+                     else (math.nan, math.nan))
+        object.__setattr__(self, "interval_95", (100.0 * low, 100.0 * high))
 
 
 def model_violation(row: Mapping) -> float:
@@ -1043,7 +1053,7 @@ def summary(result: TuneResult) -> dict:
             return None
         if isinstance(v, dict):
             return {k: clean(x) for k, x in v.items()}
-        if isinstance(v, list):
+        if isinstance(v, (list, tuple)):  # a Scores' interval_95 is a tuple
             return [clean(x) for x in v]
         return v
 
@@ -1059,12 +1069,14 @@ def summary(result: TuneResult) -> dict:
 
 
 def before_after_table(result: TuneResult) -> str:
-    """A plain-text table: each design on the training and held-out models."""
+    """A plain-text table: each design on the training and held-out models, the held-out
+    fraction meeting every hard requirement as k/n with its 95 % Wilson interval."""
     obj = result.spec.objective_spec.text
     tables = result.validation
     train, held = tables.get("training", {}), tables.get("held_out", {})
+    seed = tables.get("held_out_seed")
     head = (f"{'design':<14}{'train meet':>12}{'train ' + 'obj':>14}"
-            f"{'held-out meet':>15}{'held-out obj':>14}")
+            f"{'held-out meet':>15}{'95 % interval':>17}{'held-out obj':>14}")
     lines = [f"objective: {obj}; meet = models meeting every hard requirement", head,
              "-" * len(head)]
 
@@ -1073,11 +1085,19 @@ def before_after_table(result: TuneResult) -> str:
             return "—"
         if key == "meet":
             return f"{s['n_meeting']}/{s['n']}"
+        if key == "interval":
+            ci = s.get("interval_95")  # None, or None inside, once through tune.json
+            if not ci or not all(isinstance(x, (int, float)) and math.isfinite(x) for x in ci):
+                return "—"
+            return f"{ci[0]:.1f}–{ci[1]:.1f} %"
         v = s["objective"]
         return "—" if v is None or not math.isfinite(v) else f"{v:.4g}"
 
     for label in dict.fromkeys(list(train) + list(held)):
         a, b = train.get(label), held.get(label)
         lines.append(f"{label:<14}{cell(a, 'meet'):>12}{cell(a, 'obj'):>14}"
-                     f"{cell(b, 'meet'):>15}{cell(b, 'obj'):>14}")
+                     f"{cell(b, 'meet'):>15}{cell(b, 'interval'):>17}{cell(b, 'obj'):>14}")
+    if held:
+        lines += [f"95 % interval: Wilson score, of the held-out fraction meeting (seed {seed});",
+                  "none for training: those are the models the tune fitted"]
     return "\n".join(lines)
