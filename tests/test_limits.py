@@ -170,3 +170,14 @@ def test_bad_models_and_weights_are_refused():
         L.noise_shaping(-1.0, 0.5)
     with pytest.raises(ValueError, match="rho"):
         L.lqg_design(0.0)
+    with pytest.raises(ValueError, match="servo_tau"):
+        L.disturbance_plant(servo_tau=-0.03)
+    with pytest.raises(ValueError, match="d_V sinusoid"):
+        L.disturbance_plant(sinusoids={"d_V": (0.5, math.nan)})
+    closed = L.estimation_limit().closed_loop
+    with pytest.raises(ValueError, match="n must be"):
+        L.stationary_max_quantile(closed, n=0)
+    with pytest.raises(ValueError, match="window"):
+        L.stationary_max_quantile(closed, window=(20.0, -1.0))
+    with pytest.raises(ValueError, match="unknown output"):
+        L.stationary_max_quantile(closed, output="e_X")

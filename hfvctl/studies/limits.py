@@ -124,6 +124,14 @@ def disturbance_plant(noise: dict | None = None, servo_tau: float = 0.03, params
 
     noise = SPEC9_NOISE if noise is None else noise
     sinusoids, biases = sinusoids or {}, biases or {}
+    if not (isinstance(servo_tau, (int, float)) and math.isfinite(servo_tau) and servo_tau >= 0):
+        raise ValueError(f"servo_tau must be >= 0 and finite [s], got {servo_tau!r}")
+    for table, what in ((sinusoids, "sinusoid (amplitude, frequency)"),
+                        (biases, "bias intensity")):
+        for sig, v in table.items():
+            vals = v if isinstance(v, tuple) else (v,)
+            if not all(isinstance(x, (int, float)) and math.isfinite(x) and x > 0 for x in vals):
+                raise ValueError(f"{sig} {what} must be positive and finite, got {v!r}")
     unknown = (set(noise) | set(sinusoids) | set(biases)) - set(_STATE)
     if unknown:
         raise ValueError(f"unknown disturbance {sorted(unknown)}; expected {sorted(_STATE)}")
@@ -518,6 +526,18 @@ def stationary_max_quantile(closed: ct.StateSpace, window=(20.0, 200.0), n: int 
     ``SeedSequence(seed).spawn(n)``."""
     from scipy.linalg import expm
 
+    if not (isinstance(n, int) and n >= 1):
+        raise ValueError(f"n must be an integer >= 1, got {n!r}")
+    if not (math.isfinite(dt) and dt > 0 and 0 <= window[0] < window[1]
+            and math.isfinite(window[1])):
+        raise ValueError(f"need dt > 0 and 0 <= window[0] < window[1], finite; got dt = "
+                         f"{dt!r}, window = {window!r}")
+    if not 0 <= q <= 100:
+        raise ValueError(f"q must be a percentile in [0, 100], got {q!r}")
+    if output not in closed.output_labels:
+        raise ValueError(f"unknown output {output!r}; the loop has {closed.output_labels}")
+    if np.max(np.linalg.eigvals(closed.A).real) >= 0:
+        raise ValueError("the closed loop is not stable: it has no stationary distribution")
     A, B = closed.A, closed.B
     nx = B.shape[0]
     Ad = expm(A * dt)
