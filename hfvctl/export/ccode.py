@@ -45,7 +45,7 @@ import numpy as np
 from hfvctl._io import atomic_write_text
 
 __all__ = ["write_c", "compile_shared", "compile_harness", "CLaw", "CFLAGS", "c_compiler",
-           "UNITS"]
+           "UNITS", "casadi_sources"]
 
 #: The compiler flags every generated file compiles with, warnings as errors.
 CFLAGS = ("-std=c99", "-pedantic", "-Wall", "-Wextra", "-Werror", "-O2")
@@ -274,18 +274,7 @@ def write_c(law, out: str | os.PathLike[str], name: str = "hfv_law") -> list[Pat
     step = law.step
     renamed = ca.Function(f"{name}_casadi_step", step.sx_in(), step.call(step.sx_in()),
                           step.name_in(), step.name_out())
-    with tempfile.TemporaryDirectory() as tmp:
-        cwd = os.getcwd()
-        os.chdir(tmp)
-        try:
-            cg = ca.CodeGenerator(f"{name}_casadi.c", {"with_header": True, "with_mem": False,
-                                                       "casadi_real": "double",
-                                                       "casadi_int": "long long int"})
-            cg.add(renamed)
-            cg.generate()
-        finally:
-            os.chdir(cwd)
-        generated = {p.name: p.read_text() for p in Path(tmp).iterdir()}
+    generated = casadi_sources(renamed, f"{name}_casadi")
     written = []
     for fname, text in [*generated.items(), (f"{name}.h", _header(law, name, fields)),
                         (f"{name}.c", _source(law, name, fields)),
@@ -293,6 +282,20 @@ def write_c(law, out: str | os.PathLike[str], name: str = "hfv_law") -> list[Pat
         atomic_write_text(out / fname, text)
         written.append(out / fname)
     return written
+
+
+def casadi_sources(fn, stem: str) -> dict[str, str]:
+    """``{file name: text}`` of CasADi's C for ``fn``: ``STEM.c`` and ``STEM.h`` (doubles,
+    ``long long`` integers, no memory functions), generated in a temporary directory."""
+    import casadi as ca
+
+    with tempfile.TemporaryDirectory() as tmp:
+        cg = ca.CodeGenerator(f"{stem}.c", {"with_header": True, "with_mem": False,
+                                            "casadi_real": "double",
+                                            "casadi_int": "long long int"})
+        cg.add(fn)
+        cg.generate(tmp + os.sep)
+        return {p.name: p.read_text() for p in Path(tmp).iterdir()}
 
 
 def _run(cmd: list[str]) -> None:

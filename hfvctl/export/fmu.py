@@ -29,7 +29,7 @@ import zipfile
 from pathlib import Path
 from xml.sax.saxutils import escape
 
-__all__ = ["build_fmu", "package_fmu", "fmi_headers", "COMMON_C"]
+__all__ = ["build_fmu", "package_fmu", "fmi_headers", "instantiate_c", "COMMON_C"]
 
 
 def fmi_headers() -> Path:
@@ -140,8 +140,35 @@ fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReferenc
 """
 
 
+def instantiate_c(fmu_type: str, init: str) -> str:
+    """C of ``fmi2Instantiate`` for an FMU of ``fmu_type`` (``fmi2CoSimulation`` or
+    ``fmi2ModelExchange``): refuses another type, a foreign GUID or missing memory
+    callbacks, allocates the ``Instance`` through the environment and runs the C
+    statements ``init`` on it (``s``)."""
+    return f"""fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType,
+                              fmi2String guid, fmi2String location,
+                              const fmi2CallbackFunctions *functions,
+                              fmi2Boolean visible, fmi2Boolean loggingOn)
+{{
+    Instance *s;
+    UNUSED(instanceName); UNUSED(location); UNUSED(visible); UNUSED(loggingOn);
+    if (fmuType != {fmu_type} || !guid || strcmp(guid, GUID) != 0 || !functions
+        || !functions->allocateMemory || !functions->freeMemory) return NULL;
+    s = (Instance *) functions->allocateMemory(1, sizeof(Instance));
+    if (!s) return NULL;
+    s->cb = *functions;
+{init}
+    return s;
+}}
+"""
+
+
 def _fmu_c(law, name: str, guid: str) -> str:
     up = name.upper()
+    instantiate = instantiate_c("fmi2CoSimulation", f"""    {name}_default_params(&s->params);
+    {name}_init(&s->state, &s->params);
+    s->next = 0;
+    s->initialised = 0;""")
     return f"""/* fmu.c: FMI 2.0 co-simulation around {name}.c (see {name}.h), by hfvctl. */
 #include <string.h>
 
@@ -165,23 +192,7 @@ typedef struct {{
 #define UNUSED(x) (void) (x)
 
 {COMMON_C}
-fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2String guid,
-                              fmi2String location, const fmi2CallbackFunctions *functions,
-                              fmi2Boolean visible, fmi2Boolean loggingOn)
-{{
-    Instance *s;
-    UNUSED(instanceName); UNUSED(location); UNUSED(visible); UNUSED(loggingOn);
-    if (fmuType != fmi2CoSimulation || !guid || strcmp(guid, GUID) != 0 || !functions
-        || !functions->allocateMemory || !functions->freeMemory) return NULL;
-    s = (Instance *) functions->allocateMemory(1, sizeof(Instance));
-    if (!s) return NULL;
-    s->cb = *functions;
-    {name}_default_params(&s->params);
-    {name}_init(&s->state, &s->params);
-    s->next = 0;
-    s->initialised = 0;
-    return s;
-}}
+{instantiate}
 
 fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean tolDefined, fmi2Real tol,
                                fmi2Real start, fmi2Boolean stopDefined, fmi2Real stop)

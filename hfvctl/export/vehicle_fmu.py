@@ -117,7 +117,9 @@ def _model_description(name, guid, traced, x0, u0, p, pnames) -> str:
 
 
 def _fmu_c(name, guid, fn, nx, nu, ny, x0, u0, p) -> str:
-    from hfvctl.export.fmu import COMMON_C
+    from hfvctl.export.fmu import COMMON_C, instantiate_c
+
+    instantiate = instantiate_c("fmi2ModelExchange", "    start(s);")
 
     def array(v):
         return ", ".join(repr(float(a)) for a in v) or "0.0"
@@ -182,20 +184,7 @@ static void start(Instance *s)
 }}
 
 {COMMON_C}
-fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2String guid,
-                              fmi2String location, const fmi2CallbackFunctions *functions,
-                              fmi2Boolean visible, fmi2Boolean loggingOn)
-{{
-    Instance *s;
-    UNUSED(instanceName); UNUSED(location); UNUSED(visible); UNUSED(loggingOn);
-    if (fmuType != fmi2ModelExchange || !guid || strcmp(guid, GUID) != 0 || !functions
-        || !functions->allocateMemory || !functions->freeMemory) return NULL;
-    s = (Instance *) functions->allocateMemory(1, sizeof(Instance));
-    if (!s) return NULL;
-    s->cb = *functions;
-    start(s);
-    return s;
-}}
+{instantiate}
 
 fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean tolDefined, fmi2Real tol,
                                fmi2Real t0, fmi2Boolean stopDefined, fmi2Real stop)
@@ -324,7 +313,7 @@ def build_vehicle_fmu(spec, out: str | os.PathLike[str], name: str = "hfv_vehicl
 
     import casadi as ca
 
-    from hfvctl.export.ccode import c_compiler
+    from hfvctl.export.ccode import c_compiler, casadi_sources
     from hfvctl.export.fmu import fmi_headers, package_fmu
 
     if not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]*", name):
@@ -342,16 +331,8 @@ def build_vehicle_fmu(spec, out: str | os.PathLike[str], name: str = "hfv_vehicl
     with tempfile.TemporaryDirectory() as tmp:
         src = Path(tmp) / "sources"
         src.mkdir()
-        cwd = os.getcwd()
-        os.chdir(src)   # CasADi's code generator writes into the working directory
-        try:
-            cg = ca.CodeGenerator(f"{name}_casadi.c", {"with_header": True, "with_mem": False,
-                                                       "casadi_real": "double",
-                                                       "casadi_int": "long long int"})
-            cg.add(fn)
-            cg.generate()
-        finally:
-            os.chdir(cwd)
+        for fname, text in casadi_sources(fn, f"{name}_casadi").items():
+            (src / fname).write_text(text)
         (src / "fmu.c").write_text(_fmu_c(name, guid, fn, traced.nstates, len(u0),
                                           len(traced.output_labels), x0, u0, p))
         return package_fmu(Path(tmp), name,
