@@ -15,6 +15,7 @@ magnitudes, each disturbance alone):
 
     python analysis/internal_model.py                  # `robust` (≈ 5 min on 2 cores)
     python analysis/internal_model.py --law lqr        # the LQR beside it
+    python analysis/internal_model.py --law observer   # the observer-based law
 
 Writes ``analysis/results/internal_model.json`` (a key per law).
 """
@@ -33,7 +34,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "analysis" / "results" / "internal_model.json"
 LAWS = {"robust": dict(controller="aatc", preset="robust"),
-        "lqr": dict(controller="lqr", preset="robust")}
+        "lqr": dict(controller="lqr", preset="robust"),
+        "observer": dict(controller="observer", preset="robust")}
 #: SPEC 9's magnitudes: the sinusoid's amplitude for d_V, the noises' rms for d_γ, d_Q
 MAGNITUDE = {"d_V": 0.5, "d_gamma": 1e-4, "d_Q": 1e-3}
 UNITS = {"d_V": "ft/s^2", "d_gamma": "rad/s", "d_Q": "rad/s^2"}

@@ -1,6 +1,6 @@
-"""The observer-based AATC (``hfvctl.blocks.observer``) against `robust` under SPEC 9's
-disturbances (issue 26, item 1, first measurement): the observer bandwidths ω_γ and ω_Q
-over a grid (ω_V = 2 rad/s), the paper's climb, hysteresis actuators, nominal model, the
+"""The observer-based AATC (``hfvctl.blocks.observer``) on `robust`'s own gains against
+`robust` under SPEC 9's disturbances (issue 26, item 1, first measurement): the observer
+bandwidths ω_γ and ω_Q over a grid (ω_V = 2 rad/s), the paper's climb, hysteresis actuators, nominal model, the
 noise seeds 1, 2, 3; rms e_h, max |e_h| and rms e_V after 20 s.
 
     python analysis/observer_sweep.py      # ≈ 1 min on 2 cores
@@ -23,6 +23,10 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "analysis" / "results" / "observer_sweep.json"
 SEEDS = (1, 2, 3)
+#: The observer on `robust`'s own gains, model-based in every channel, no rate feed-forward
+#: (the first design; the default design since is ``analysis/observer_design.py``'s).
+ON_ROBUST = dict(lumped="", rate_feedforward=0.0, k_h=0.5, k_gamma=15.0, k_theta=3.0,
+                 k_Q=25.0, ki_h=0.2, ki_gamma=10.0)
 GRID = [dict(omega_V=2.0, omega_gamma=g, omega_Q=q)
         for g, q in itertools.product((0.3, 1.0, 3.0, 6.0), (3.0, 8.0, 15.0))]
 
@@ -33,8 +37,9 @@ def one(task) -> dict:
     from hfvctl.sim.scenarios import Scenario, run
 
     dist = load_disturbances(ROOT / "analysis" / "disturbances_spec9.toml")
-    ctrl = ("hfvctl.blocks.observer:observer_controller" if kwargs else "aatc")
-    r = run(Scenario(case="hysteresis", controller=ctrl, controller_kwargs=kwargs,
+    ctrl = "observer" if kwargs else "aatc"
+    r = run(Scenario(case="hysteresis", controller=ctrl,
+                     controller_kwargs={**ON_ROBUST, **kwargs} if kwargs else None,
                      preset="robust", t_final=200.0, disturbances=dist, seed=seed))
     row = {"design": kwargs, "seed": seed, "ok": bool(r.ok)}
     if r.ok:

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 CASES = ("ideal", "deadzone", "hysteresis")
 LAW_NAMES = {"robust": "`robust` AATC", "tuned": "`tuned` AATC",
-             "catc_robust": "CATC of `robust`", "lqr": "LQR"}
+             "catc_robust": "CATC of `robust`", "lqr": "LQR", "observer": "observer AATC"}
 
 
 def _cell(run: dict, key: str, fmt: str) -> str:

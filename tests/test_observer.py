@@ -20,10 +20,14 @@ MAGNITUDE = {"d_V": 0.5, "d_gamma": 1e-4, "d_Q": 1e-3}
 
 @pytest.mark.parametrize("signal,value", [("d_V", 0.5), ("d_gamma", 1e-4), ("d_Q", 1e-3)])
 def test_each_observer_estimates_a_constant_disturbance_on_its_channel(signal, value):
+    # the model-based observer (no channel lumped): each estimate is its own channel's
+    model_based = {"lumped": ""}
     r = run(Scenario(case="ideal", controller=FACTORY, preset="robust", t_final=60.0,
-                     disturbances=Disturbances(**{signal: Constant(value)})))
+                     disturbances=Disturbances(**{signal: Constant(value)}),
+                     controller_kwargs=model_based))
     assert r.ok
-    clean = run(Scenario(case="ideal", controller=FACTORY, preset="robust", t_final=60.0))
+    clean = run(Scenario(case="ideal", controller=FACTORY, preset="robust", t_final=60.0,
+                         controller_kwargs=model_based))
     for s, est in ESTIMATE.items():
         # what the design model misses without any disturbance (the servo model the
         # ideal actuators lack) is subtracted: the rest is the disturbance
@@ -50,3 +54,105 @@ def test_without_disturbance_it_meets_the_robust_presets_nominal_targets(case):
 def test_bad_bandwidths_are_refused(bad):
     with pytest.raises(ValueError, match="observer_controller"):
         observer_controller(**bad)
+
+
+def test_the_builtin_name_builds_the_factory_with_its_keyword_arguments():
+    from hfvctl.loop.closedloop import ClosedLoopSpec
+
+    kwargs = {"omega_V": 3.0, "lumped": "gamma,Q"}
+    by_name = ClosedLoopSpec(controller="observer", controller_kwargs=kwargs).controller_system
+    direct = observer_controller(**kwargs)
+    rng = np.random.default_rng(0)
+    x = rng.normal(0.0, 1e-3, direct.nstates)
+    # V, h, γ, θ, Q, V_ref, h_ref, h_ref_dot near the trim
+    u = np.array([7701.0, 85002.0, 1e-3, 0.03, 1e-3, 7700.0, 85000.0, 0.5])
+    np.testing.assert_array_equal(by_name.dynamics(0.0, x, u), direct.dynamics(0.0, x, u))
+    np.testing.assert_array_equal(by_name.output(0.0, x, u), direct.output(0.0, x, u))
+    # another keyword argument gives another block: they are not ignored
+    other = observer_controller(omega_V=2.0, lumped="gamma,Q")
+    assert not np.array_equal(other.dynamics(0.0, x, u), direct.dynamics(0.0, x, u))
+
+
+def test_keyword_arguments_are_for_factories_only():
+    from hfvctl.loop.closedloop import check_controller_kwargs
+
+    assert check_controller_kwargs({"omega_V": 3}, "observer") == {"omega_V": 3}
+    with pytest.raises(ValueError, match="'lqr' takes none"):
+        check_controller_kwargs({"omega_V": 3}, "lqr")
+
+
+def test_the_rate_offset_moves_chi_Q_by_exactly_itself():
+    from hfvctl.blocks.controllers import (
+        CONTROLLER_OUTPUTS,
+        controller_initial_state,
+        controller_law,
+        get_preset,
+        resolve_controller,
+    )
+
+    design = get_preset("robust")
+    C = resolve_controller(design)
+    xc = controller_initial_state(design)
+    args = (1.0, 7701.0, 85002.0, 1e-3, 0.03, 1e-3, 7700.0, 85000.0, 0.5, xc, C)
+    base, _ = controller_law(*args)
+    moved, _ = controller_law(*args, offsets=(0.0, 0.0, 0.25, 0.0))
+    i = CONTROLLER_OUTPUTS.index("chi_Q")
+    assert moved[i] - base[i] == pytest.approx(0.25, rel=1e-12)
+    # δe_cmd answers to the moved χ_Q through the Q stage's (odd, increasing) law
+    j = CONTROLLER_OUTPUTS.index("delta_e_cmd")
+    assert moved[j] != base[j]
+
+
+@pytest.mark.parametrize("bad,word", [(dict(lumped="theta"), "unknown channel"),
+                                      (dict(lumped=1), "lumped"),
+                                      (dict(rate_feedforward=1.5), "rate_feedforward"),
+                                      (dict(k_Q=-1.0), "k_Q"),
+                                      (dict(preset="nope"), "nope")])
+def test_bad_design_is_refused(bad, word):
+    with pytest.raises(ValueError, match=word):
+        observer_controller(**bad)
+
+
+def test_a_campaign_takes_the_observer_and_its_keyword_arguments():
+    from hfvctl.studies.campaign import CampaignSpec
+
+    spec = CampaignSpec(n=2, controllers=("aatc", "observer"),
+                        controller_kwargs={"observer": {"omega_V": 3.0}})
+    sc = spec.scenario(0, "ideal", "observer")
+    assert sc.controller == "observer" and sc.controller_kwargs == {"omega_V": 3.0}
+    assert spec.scenario(0, "ideal", "aatc").controller_kwargs is None
+
+
+def test_a_tune_of_the_observer_is_the_tune_of_its_factory(tmp_path):
+    # `observer` is the factory under a name: the same candidates, the same costs
+    from hfvctl.studies.tune import FactoryDesign, TuneSpec, parse_tunables, tune
+
+    common = dict(tunables=parse_tunables({"kw": {"omega_gamma": [0.5, 2.0, "log"],
+                                                  "k_h": [0.5, 2.0, "log"]}}),
+                  models=1, dispersion="10%", seed=3, t_final=3.0, budget=4, popsize=4,
+                  requirements=("envelope",), objective="max(abs(e_h_final))")
+    by_name = TuneSpec(controller="observer", **common)
+    by_target = TuneSpec(controller=FACTORY, **common)
+    assert isinstance(by_name.base, FactoryDesign)
+    a = tune(by_name, tmp_path / "name", validation=0)
+    b = tune(by_target, tmp_path / "target", validation=0)
+    np.testing.assert_allclose(a.costs, b.costs, rtol=1e-12)
+    # and the candidates differ from one another: the tuned arguments reach the block
+    assert len(set(np.round(a.costs, 12))) > 1
+
+
+def test_simulate_takes_the_observer_by_name(tmp_path, capsys):
+    from hfvctl.cli.main import main
+
+    out = tmp_path / "run"
+    assert main(["simulate", "--controller", "observer", "--case", "hysteresis",
+                 "--t-final", "5", "--out", str(out), "--controller-kwarg",
+                 "omega_V=3.0"]) == 0
+    direct = run(Scenario(case="hysteresis", controller="observer", t_final=5.0,
+                          controller_kwargs={"omega_V": 3.0}))
+    import json
+
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["controller"] == "observer"
+    assert metrics["e_h"]["final"] == pytest.approx(float(direct["e_h"][-1]), rel=1e-9)
+    assert (out / "hysteresis_observer_states_controls.png").stat().st_size > 0

@@ -583,7 +583,7 @@ def _scheduled(y0, a, dV, dh):
 
 
 def controller_law(t, V, h, gamma, theta, Q, V_ref, h_ref, h_ref_dot, xc, C,
-                   offsets=(0.0, 0.0, 0.0)):
+                   offsets=(0.0, 0.0, 0.0, 0.0)):
     """Evaluate the back-stepping law once (pure function, elementwise).
 
     Parameters
@@ -597,8 +597,8 @@ def controller_law(t, V, h, gamma, theta, Q, V_ref, h_ref, h_ref_dot, xc, C,
     xc : sequence
         Controller states in :data:`CONTROLLER_STATES` order.
     C : ControllerConstants
-    offsets : sequence of 3
-        Added to Φ_cmd, χ_θ and δe_cmd (the compensation of an observer-based law,
+    offsets : sequence of 4
+        Added to Φ_cmd, χ_θ, χ_Q and δe_cmd (the compensation of an observer-based law,
         :mod:`hfvctl.blocks.observer`; zero for AATC and CATC).
 
     Returns
@@ -640,11 +640,12 @@ def controller_law(t, V, h, gamma, theta, Q, V_ref, h_ref, h_ref_dot, xc, C,
     chi_theta = alpha_ff + u_g + offsets[1]
 
     e_theta = theta - chi_theta
-    chi_Q, eh_t = _stage(e_theta, xc[6], xc[7], np.maximum(iota, C.iota_floor[3]), 3, C)
+    u_t, eh_t = _stage(e_theta, xc[6], xc[7], np.maximum(iota, C.iota_floor[3]), 3, C)
+    chi_Q = u_t + offsets[2]
 
     e_Q = Q - chi_Q
     u_Q, eh_Q = _stage(e_Q, xc[8], xc[9], np.maximum(iota, C.iota_floor[4]), 4, C)
-    delta_e_cmd = delta_e_ff + u_Q + offsets[2]
+    delta_e_cmd = delta_e_ff + u_Q + offsets[3]
 
     outputs = (Phi_cmd, delta_e_cmd, e_V, e_h, e_gamma, e_theta, e_Q,
                chi_gamma, chi_theta, chi_Q, xc[1], xc[3], xc[5], xc[7], xc[9])

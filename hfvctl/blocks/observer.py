@@ -3,39 +3,46 @@
 The plant's lumped disturbances (Assumption 3 of the paper: external disturbances and
 model mismatch, the actuators' dead zone and hysteresis included) enter three channels,
 
-    V̇ = f_V(x, Φ, δe) + d_V,   γ̇ = f_γ(x, Φ, δe) + d_γ,   Q̇ = f_Q(x, Φ, δe) + d_Q,
+    V̇ = f_V + d_V,   γ̇ = f_γ + d_γ,   Q̇ = f_Q + d_Q.
 
-with f the design model's rigid-body equations (:func:`hfvctl.model.equations.
-plant_derivatives`, bending at its trim value). Per channel a linear extended-state
-observer (Han's, with both poles at −ω) estimates the channel's state and its lumped
-disturbance from the measured state y:
+Per channel a linear extended-state observer (Han's, both poles at −ω) estimates the
+channel's state and what its known part f misses, from the measured state y:
 
-    ŷ' = f(x, Φ_m, δe_m) + d̂ + 2ω (y − ŷ),    d̂' = ω² (y − ŷ),
+    ŷ' = f + d̂ + 2ω (y − ŷ),    d̂' = ω² (y − ŷ),
 
-so that d̂ follows d through ω²/(s + ω)². Φ_m and δe_m are the commands through a model
-of the servos (first-order lags of ``servo_tau``), the observer's estimate of where the
-actuators are; what the dead zone and the hysteresis do beyond that is lumped into d̂.
-The law is :func:`hfvctl.blocks.controllers.controller_law` (any preset: ``robust`` by
-default) with the estimates compensated where each channel's control enters:
+so that d̂ follows the lumped term through ω²/(s + ω)². The known part f is either the
+design model's rigid-body equation (:func:`hfvctl.model.equations.plant_derivatives`,
+bending at its trim value, the actuators through a model of the servos: first-order
+lags of ``servo_tau`` from the commands) or, for the channels named in ``lumped``, only
+the linear effect of the channel's control, f_V = g_V (Φ_m − Φ*), f_γ = g_γ (α − α*),
+f_Q = g_Q (δe_m − δe*): everything else is lumped into d̂ (active disturbance rejection).
+The law is :func:`hfvctl.blocks.controllers.controller_law` with the estimates
+compensated where each channel's control enters:
 
-    Φ_cmd += −d̂_V / g_V,   χ_θ += −d̂_γ / g_γ,   δe_cmd += −d̂_Q / g_Q,
+    Φ_cmd += −d̂_V / g_V,   χ_θ += −d̂_γ / g_γ,   χ_Q += −κ ḋ̂_γ / g_γ,   δe_cmd += −d̂_Q / g_Q,
 
-g_V = ∂V̇/∂Φ, g_γ = ∂γ̇/∂α and g_Q = ∂Q̇/∂δe of the design model at its trim. The γ
-channel's compensation reaches the flight path through the θ and Q stages, so it is
-only as fast as they are; the altitude error, driven by γ, follows.
+g_V = ∂V̇/∂Φ, g_γ = ∂γ̇/∂α and g_Q = ∂Q̇/∂δe of the design model at its trim, κ
+``rate_feedforward`` (the rate of the γ compensation, which the θ stage, tracking χ_θ
+without its derivative, would otherwise lag).
+
+The default design (:data:`DEFAULT_DESIGN`, ``analysis/observer_design.py``): the γ
+channel lumped, ω = 2, 1.13, 8 rad/s and the h, γ, θ, Q stage gains re-tuned with it on
+the linearised loop (cruise trim, 0.03 s servos) to the least rms altitude error under
+SPEC 9's d_γ and d_Q spectra with disk margins ≥ 0.6 at δe and at Φ; the other settings
+are ``robust``'s. Why the gains move with the observer: the γ compensation reaches the
+flight path only through the θ and Q stages, and robust's altitude chain peaks at
+1–3 rad/s (|e_h/d_γ| above the open loop's V/ω² there), exactly where the noise is;
+an observer on robust's gains alone gains ≤ 15 % (``analysis/observer_sweep.py``).
 
 Measured signals: V, h, γ, θ, Q (those every built-in law reads); the gyro is taken not
 to see the bending (ψ1 = ψ2 = 0 in the design model: the bending does not enter the
-rigid channels). Bandwidths against the loop: ω_Q must stay below the servo (33 rad/s)
-and the first bending mode (21.6 rad/s in this model), ω_γ below the θ stage's
-closed-loop pole; the defaults are below each with a factor ≥ 2. Measured under SPEC 9's
-disturbances this law does not beat `robust` at any bandwidth of
-``analysis/observer_sweep.py``'s grid: the γ channel's compensation takes the same
-lagged θ/Q path as the γ stage's own correction.
+rigid channels). Bandwidths against the loop: ω_Q stays below the servo (33 rad/s) and
+the first bending mode (21.6 rad/s in this model), ω_γ below the θ stage.
 
 The observer's states are deviations from the design trim (Φ_m − Φ*, ŷ − y*), so the
 block starts at zero like any controller of your own, with the estimates exact at the
-trim.
+trim. The channels in ``lumped`` are structure (closed over); every number is a
+python-control parameter.
 
 Examples
 --------
@@ -58,16 +65,18 @@ import numpy as np
 from hfvctl.blocks.controllers import (
     CONTROLLER_INPUTS,
     CONTROLLER_STATES,
+    ControllerParams,
     controller_initial_state,
     controller_law,
     get_preset,
+    parse_preset,
     resolve_controller,
 )
 from hfvctl.model.equations import plant_constants, plant_derivatives
 from hfvctl.model.params import HFVParams
 
 __all__ = ["observer_controller", "OBSERVER_STATES", "OBSERVER_OUTPUTS", "ObserverConstants",
-           "DEFAULT_BANDWIDTHS"]
+           "DEFAULT_DESIGN", "CHANNELS"]
 
 #: The observer's states after the back-stepping law's: the servo models and, per
 #: channel, the state estimate and the disturbance estimate (deviations from the trim).
@@ -76,10 +85,15 @@ OBSERVER_STATES = CONTROLLER_STATES + ("Phi_model", "delta_e_model", "V_hat", "d
 #: Outputs: the commands, the tracking errors and the disturbance estimates.
 OBSERVER_OUTPUTS = ("Phi_cmd", "delta_e_cmd", "e_V", "e_h", "d_hat_V", "d_hat_gamma",
                     "d_hat_Q")
-#: Default observer bandwidths ω [rad/s] per channel: the grid point of
-#: ``analysis/observer_sweep.py`` with the smallest max |e_h| under SPEC 9's disturbances
-#: (none of them beats `robust` there: see the results page on the disturbance limit).
-DEFAULT_BANDWIDTHS = {"V": 2.0, "gamma": 0.3, "Q": 8.0}
+#: The default design (module docstring; ``analysis/observer_design.py``): observer
+#: bandwidths ω [rad/s], the channels lumped, κ [-], and the stage gains replacing the
+#: preset's (k_h [ft/s per ft], k_γ [rad per rad], k_θ [rad/s per rad], k_Q [rad per
+#: rad/s], k_i,h [ft/s per ft·s], k_i,γ [rad per rad·s]; None: the preset's own).
+DEFAULT_DESIGN = {"omega_V": 2.0, "omega_gamma": 1.13, "omega_Q": 8.0, "lumped": "gamma",
+                  "rate_feedforward": 0.0, "k_h": 1.10, "k_gamma": 32.4, "k_theta": 2.31,
+                  "k_Q": 65.8, "ki_h": 1.0, "ki_gamma": 4.03}
+#: Channels whose known part may be reduced to their control's linear effect.
+CHANNELS = ("V", "gamma", "Q")
 
 
 class ObserverConstants(NamedTuple):
@@ -98,6 +112,8 @@ class ObserverConstants(NamedTuple):
     g_V: float
     g_gamma: float
     g_Q: float
+    rate_feedforward: float
+    alpha_trim: float
 
 
 def _gains(p, trim) -> tuple[float, float, float]:
@@ -126,9 +142,18 @@ def _check_positive(name: str, v) -> float:
 
 
 def observer_controller(design_params: HFVParams | None = None, design_trim=None,
-                        preset: str = "robust", omega_V: float = DEFAULT_BANDWIDTHS["V"],
-                        omega_gamma: float = DEFAULT_BANDWIDTHS["gamma"],
-                        omega_Q: float = DEFAULT_BANDWIDTHS["Q"], servo_tau: float = 0.03,
+                        preset: str | ControllerParams = "robust",
+                        omega_V: float = DEFAULT_DESIGN["omega_V"],
+                        omega_gamma: float = DEFAULT_DESIGN["omega_gamma"],
+                        omega_Q: float = DEFAULT_DESIGN["omega_Q"], servo_tau: float = 0.03,
+                        lumped: str = DEFAULT_DESIGN["lumped"],
+                        rate_feedforward: float = DEFAULT_DESIGN["rate_feedforward"],
+                        k_h: float | None = DEFAULT_DESIGN["k_h"],
+                        k_gamma: float | None = DEFAULT_DESIGN["k_gamma"],
+                        k_theta: float | None = DEFAULT_DESIGN["k_theta"],
+                        k_Q: float | None = DEFAULT_DESIGN["k_Q"],
+                        ki_h: float | None = DEFAULT_DESIGN["ki_h"],
+                        ki_gamma: float | None = DEFAULT_DESIGN["ki_gamma"],
                         name: str = "controller") -> ct.NonlinearIOSystem:
     """Create the observer-based AATC block (module docstring).
 
@@ -138,20 +163,31 @@ def observer_controller(design_params: HFVParams | None = None, design_trim=None
         The design model (default: the nominal vehicle).
     design_trim : TrimResult, optional
         Its trim at the start (default: 7700 ft/s, 85000 ft).
-    preset : str
-        The back-stepping law's design, a name of :data:`hfvctl.blocks.controllers.PRESETS`.
+    preset : str or ControllerParams
+        The back-stepping law's design: a name of :data:`hfvctl.blocks.controllers.PRESETS`,
+        a preset file (FILE.toml, data: ``hfvctl preset NAME > FILE.toml``) or a design;
+        the stage gains below replace its own.
     omega_V, omega_gamma, omega_Q : float
         Observer bandwidths [rad/s].
     servo_tau : float
         Time constant of the observer's servo model [s].
+    lumped : str
+        Channels (of :data:`CHANNELS`, comma-separated) whose known part is only their
+        control's linear effect.
+    rate_feedforward : float
+        κ in [0, 1]: the share of the γ compensation's rate fed to χ_Q.
+    k_h, k_gamma, k_theta, k_Q, ki_h, ki_gamma : float or None
+        Stage gains replacing the preset's (units in :data:`DEFAULT_DESIGN`); None keeps
+        the preset's.
 
     Returns
     -------
     control.NonlinearIOSystem
         States :data:`OBSERVER_STATES`, inputs the back-stepping law's
         (:data:`hfvctl.blocks.controllers.CONTROLLER_INPUTS`), outputs
-        :data:`OBSERVER_OUTPUTS`. Raises ``ValueError`` for a bandwidth or servo time that
-        is not positive and finite, or a preset whose estimates do not start at zero.
+        :data:`OBSERVER_OUTPUTS`. Raises ``ValueError`` for a bandwidth, gain or servo time
+        that is not positive and finite, an unknown channel, κ outside [0, 1], or a preset
+        whose estimates do not start at zero.
     """
     from hfvctl.model.trim import trim_cruise
 
@@ -159,9 +195,28 @@ def observer_controller(design_params: HFVParams | None = None, design_trim=None
                                                  ("omega_gamma", omega_gamma),
                                                  ("omega_Q", omega_Q))]
     tau = _check_positive("servo_tau", servo_tau)
+    if not isinstance(lumped, str):
+        raise ValueError(f"observer_controller: lumped names channels ({', '.join(CHANNELS)}),"
+                         f" comma-separated, got {lumped!r}")
+    lumped_set = {c.strip() for c in lumped.split(",") if c.strip()}
+    if lumped_set - set(CHANNELS):
+        raise ValueError(f"observer_controller: unknown channel(s) "
+                         f"{sorted(lumped_set - set(CHANNELS))} in lumped = {lumped!r}; "
+                         f"expected some of {CHANNELS}")
+    if isinstance(rate_feedforward, bool) or not isinstance(rate_feedforward, (int, float)) \
+            or not 0.0 <= rate_feedforward <= 1.0:
+        raise ValueError(f"observer_controller: rate_feedforward must be in [0, 1], got "
+                         f"{rate_feedforward!r}")
     params = design_params if design_params is not None else HFVParams()
     trim = design_trim if design_trim is not None else trim_cruise(7700.0, 85000.0, params)
-    design = get_preset(preset)
+    design = get_preset(parse_preset(preset) if isinstance(preset, str) else preset)
+    changes = {f"{stage}__{gain}": _check_positive(f"{gain}_{stage}", v)
+               for stage, gain, v in (("h", "k", k_h), ("gamma", "k", k_gamma),
+                                      ("theta", "k", k_theta), ("Q", "k", k_Q),
+                                      ("h", "ki", ki_h), ("gamma", "ki", ki_gamma))
+               if v is not None}
+    if changes:
+        design = design.replace(**changes)
     if np.any(controller_initial_state(design) != 0):
         raise ValueError(f"observer_controller: preset {preset!r} starts its estimates away "
                          "from zero; the block starts at zero")
@@ -170,7 +225,8 @@ def observer_controller(design_params: HFVParams | None = None, design_trim=None
     x_trim = np.asarray(trim.states, float)
     O = ObserverConstants(*omegas, tau, float(trim.inputs[0]), float(trim.inputs[1]),
                           float(x_trim[0]), float(x_trim[2]), float(x_trim[4]),
-                          tuple(float(v) for v in x_trim[5:9]), *_gains(params, trim))
+                          tuple(float(v) for v in x_trim[5:9]), *_gains(params, trim),
+                          float(rate_feedforward), float(trim.alpha))
     n_law = len(CONTROLLER_STATES)
 
     def law(t, x, u, prm):
@@ -178,18 +234,25 @@ def observer_controller(design_params: HFVParams | None = None, design_trim=None
         V, h, gamma, theta, Q, V_ref, h_ref, h_ref_dot = u[0], u[1], u[2], u[3], u[4], \
             u[5], u[6], u[7]
         xo = x[n_law:]
-        offsets = (-xo[3] / O.g_V, -xo[5] / O.g_gamma, -xo[7] / O.g_Q)
-        out, der = controller_law(t, V, h, gamma, theta, Q, V_ref, h_ref, h_ref_dot,
-                                  x[:n_law], C, offsets)
         Phi_m, de_m = O.Phi_trim + xo[0], O.delta_e_trim + xo[1]
         rates = plant_derivatives(V, h, gamma, theta, Q, *O.eta, Phi_m, de_m, 0.0, 0.0, 0.0,
                                   P)
+        known = (O.g_V * (Phi_m - O.Phi_trim) if "V" in lumped_set else rates[0],
+                 O.g_gamma * (theta - gamma - O.alpha_trim) if "gamma" in lumped_set
+                 else rates[2],
+                 O.g_Q * (de_m - O.delta_e_trim) if "Q" in lumped_set else rates[4])
         obs = []
-        for j, (meas, ref, f, w) in enumerate(((V, O.V_trim, rates[0], O.omega_V),
-                                               (gamma, O.gamma_trim, rates[2], O.omega_gamma),
-                                               (Q, O.Q_trim, rates[4], O.omega_Q))):
+        for j, (meas, ref, f, w) in enumerate(((V, O.V_trim, known[0], O.omega_V),
+                                               (gamma, O.gamma_trim, known[1], O.omega_gamma),
+                                               (Q, O.Q_trim, known[2], O.omega_Q))):
             innovation = meas - (ref + xo[2 + 2 * j])
             obs += [f + xo[3 + 2 * j] + 2.0 * w * innovation, w * w * innovation]
+        # the θ stage tracks χ_θ without its derivative: the rate of the γ compensation
+        # goes to χ_Q, so θ follows it without the θ stage's lag
+        offsets = (-xo[3] / O.g_V, -xo[5] / O.g_gamma,
+                   -O.rate_feedforward * obs[3] / O.g_gamma, -xo[7] / O.g_Q)
+        out, der = controller_law(t, V, h, gamma, theta, Q, V_ref, h_ref, h_ref_dot,
+                                  x[:n_law], C, offsets)
         derivs = (*der, (out[0] - Phi_m) / O.servo_tau, (out[1] - de_m) / O.servo_tau, *obs)
         outputs = (out[0], out[1], out[2], out[3], xo[3], xo[5], xo[7])
         return outputs, derivs

@@ -37,7 +37,8 @@ from hfvctl.model.plant import DISTURBANCE_NAMES, PLANT_OUTPUTS, hfv_plant
 
 __all__ = ["ClosedLoopSpec", "build_closed_loop", "EXTERNAL_INPUTS", "CLOSED_LOOP_OUTPUTS",
            "OUTPUT_UNITS", "BUILTIN_CONTROLLERS", "CONTROLLER_SIGNALS", "tracking_errors",
-           "resolve_block", "is_custom_controller", "check_controller_kwargs"]
+           "resolve_block", "is_custom_controller", "check_controller_kwargs",
+           "FACTORY_CONTROLLERS", "takes_kwargs"]
 
 #: External inputs of the closed loop: commands and plant disturbances.
 EXTERNAL_INPUTS = ("V_c", "h_c") + DISTURBANCE_NAMES
@@ -48,8 +49,12 @@ CLOSED_LOOP_OUTPUTS = (PLANT_OUTPUTS + _REFERENCE_OUTPUTS + CONTROLLER_OUTPUTS
 
 _SIGNALS = ("Phi", "delta_e")
 
-#: Controllers hfvctl provides: the paper's law, its comparator, and an LQR baseline.
-BUILTIN_CONTROLLERS = CONTROLLERS + ("lqr",)
+#: Built-in controllers that are factories taking keyword arguments (their design), by the
+#: factory they name: they run, tune and record as a factory of your own does.
+FACTORY_CONTROLLERS = {"observer": "hfvctl.blocks.observer:observer_controller"}
+#: Controllers hfvctl provides: the paper's law, its comparator, an LQR baseline and the
+#: observer-based AATC.
+BUILTIN_CONTROLLERS = CONTROLLERS + ("lqr",) + tuple(FACTORY_CONTROLLERS)
 #: Signals a controller block of your own may read (by input name).
 CONTROLLER_SIGNALS = PLANT_OUTPUTS[:9] + ("alpha",) + _REFERENCE_OUTPUTS + ("V_c", "h_c")
 #: Outputs every controller block must have.
@@ -61,6 +66,13 @@ _CUSTOM_OUTPUTS = ("Phi_cmd", "delta_e_cmd", "e_V", "e_h")
 def is_custom_controller(controller) -> bool:
     """True unless ``controller`` is ``aatc`` or ``catc`` (the law the fused path compiles)."""
     return not (isinstance(controller, str) and controller in CONTROLLERS)
+
+
+def takes_kwargs(controller) -> bool:
+    """True for a controller made by a factory with keyword arguments: ``MODULE:FUNCTION``
+    or a name in :data:`FACTORY_CONTROLLERS`."""
+    return isinstance(controller, str) and (":" in controller
+                                            or controller in FACTORY_CONTROLLERS)
 
 
 def tracking_errors(name: str = "tracking_errors") -> ct.NonlinearIOSystem:
@@ -109,9 +121,11 @@ def check_controller_kwargs(kwargs, controller) -> dict | None:
     if not isinstance(kwargs, Mapping):
         raise ValueError(f"controller_kwargs must be a table of NAME = value, got "
                          f"{type(kwargs).__name__}")
-    if isinstance(controller, str) and controller in BUILTIN_CONTROLLERS:
+    if (isinstance(controller, str) and controller in BUILTIN_CONTROLLERS
+            and not takes_kwargs(controller)):
         raise ValueError(f"controller_kwargs {sorted(kwargs)} are keyword arguments of a "
-                         f"factory of your own (MODULE:FUNCTION); {controller!r} takes none")
+                         f"factory ({', '.join(FACTORY_CONTROLLERS)} or MODULE:FUNCTION); "
+                         f"{controller!r} takes none")
     out = {}
     for name, v in kwargs.items():
         if not (isinstance(name, str) and name.isidentifier()):
@@ -172,7 +186,8 @@ class ClosedLoopSpec:
     ----------
     controller : str or system or callable
         ``aatc``, ``catc`` (the paper's law, :mod:`hfvctl.blocks.controllers`),
-        ``lqr`` (:mod:`hfvctl.blocks.lqr`), or a block of your own: a python-control
+        ``lqr`` (:mod:`hfvctl.blocks.lqr`), ``observer`` (:mod:`hfvctl.blocks.observer`,
+        its design in ``controller_kwargs``), or a block of your own: a python-control
         system, a factory ``f(design_params, design_trim) -> system``, or
         ``"MODULE:FUNCTION"`` naming either (a factory may take keyword
         arguments: ``controller_kwargs``). Its inputs may be any of
@@ -306,7 +321,8 @@ class ClosedLoopSpec:
             sys = lqr_controller(_lqr_design(self.controller_model, self.V0, self.h0,
                                              self.design_trim))
         else:
-            sys = resolve_block(c, (self.controller_model, self.design_trim), "controller",
+            sys = resolve_block(FACTORY_CONTROLLERS.get(c, c),
+                                (self.controller_model, self.design_trim), "controller",
                                 CONTROLLER_SIGNALS, REQUIRED_CONTROLLER_OUTPUTS,
                                 self.controller_kwargs)
         # the loop computes e_V, e_h itself; a block's own ones are kept as controller_e_*

@@ -159,12 +159,19 @@ def figure_states_controls(results: dict, case: str):
                                                                "Nhat_Q"))):
         for k, nm in enumerate(names):
             for controller, res in results.items():
+                # a block of your own keeps its states under its name (controller_*); a law
+                # without adaptive estimates (the LQR) has none to draw
+                label = next((n for n in (nm, f"controller_{nm}") if n in res.state_labels),
+                             None)
+                if label is None:
+                    continue
                 style = dict(CONTROLLER_STYLE.get(controller, {}))
                 style.update(color=f"C{k}", label=f"{nm} {controller.upper()}")
-                a.plot(res.t, res[nm], **style)
+                a.plot(res.t, res[label], **style)
         a.set_ylabel("N̂")
         a.grid(alpha=0.3)
-        a.legend(fontsize=7)
+        if a.get_legend_handles_labels()[0]:
+            a.legend(fontsize=7)
         a.set_xlabel("t [s]")
     return fig
 

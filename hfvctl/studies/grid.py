@@ -49,7 +49,7 @@ class GridSpec(KeyedStudy):
     case: str = "hysteresis"
     """Actuator case."""
     controller: str = "aatc"
-    """Controller (``aatc``, ``catc``, ``lqr``)."""
+    """Controller (``aatc``, ``catc``, ``lqr``, ``observer``)."""
     seed: int = 0
     """Seed of each point's disturbance noise (point i: run i of a campaign)."""
     requirements: tuple[str, ...] = ()

@@ -537,8 +537,11 @@ class TuneSpec(KeyedStudy):
 
     @property
     def is_factory(self) -> bool:
-        """``controller`` is a factory of your own (``MODULE:FUNCTION``), not a preset's law."""
-        return ":" in self.controller
+        """``controller`` is a factory (``MODULE:FUNCTION`` or ``observer``), not a preset's
+        law."""
+        from hfvctl.loop.closedloop import takes_kwargs
+
+        return takes_kwargs(self.controller)
 
     @property
     def label(self) -> str:

@@ -86,7 +86,7 @@ class SearchSpec(KeyedStudy):
     case: str = "hysteresis"
     """Actuator case."""
     controller: str = "aatc"
-    """Controller (``aatc``, ``catc``, ``lqr``)."""
+    """Controller (``aatc``, ``catc``, ``lqr``, ``observer``)."""
     optimiser: str = "cma"
     """One of :data:`OPTIMISERS`."""
     screening: int | None = None

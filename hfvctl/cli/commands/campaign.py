@@ -91,11 +91,13 @@ def _factory_kwargs(args, controllers) -> dict | None:
         return None
     if isinstance(controllers, str):
         controllers = [c.strip() for c in controllers.split(",") if c.strip()]
-    own = [c for c in controllers if ":" in c]
+    from hfvctl.loop.closedloop import takes_kwargs
+
+    own = [c for c in controllers if takes_kwargs(c)]
     if len(own) != 1:
         raise ValueError(f"--controller-kwarg {next(iter(kwargs))}=... is a keyword argument "
-                         "of a factory of your own: name exactly one MODULE:FUNCTION in "
-                         f"--controllers, got {list(controllers)}")
+                         "of a factory: name exactly one factory (observer or MODULE:FUNCTION) "
+                         f"in --controllers, got {list(controllers)}")
     return {own[0]: kwargs}
 
 
@@ -192,7 +194,7 @@ def add_parser(sub) -> None:
     sp.add_argument("--seed", type=int, default=0, help="master seed")
     sp.add_argument("--cases", default="hysteresis", help="comma-separated actuator cases")
     sp.add_argument("--controllers", default="aatc,catc",
-                    help="comma-separated: aatc, catc, lqr, MODULE:FUNCTION")
+                    help="comma-separated: aatc, catc, lqr, observer, MODULE:FUNCTION")
     add_controller_kwarg(sp)
     sp.add_argument("--dispersion", default="10%", metavar="LEVEL|FILE",
                     help="SPEC 9 groups at a level ('10%%') or a TOML file")

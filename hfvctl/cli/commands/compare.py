@@ -86,7 +86,7 @@ def comparison_parser(sub, name: str, func) -> None:
     sp = sub.add_parser(name, help=COMMANDS[name])
     run_options(sp)
     sp.add_argument("--controllers", default="aatc,catc",
-                    help="comma-separated: aatc, catc, lqr, MODULE:FUNCTION")
+                    help="comma-separated: aatc, catc, lqr, observer, MODULE:FUNCTION")
     sp.add_argument("--jobs", type=int, default=max(1, min(2, os.cpu_count() or 1)),
                     help="parallel runs")
     sp.set_defaults(func=func)

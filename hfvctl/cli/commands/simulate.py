@@ -164,7 +164,7 @@ def add_parser(sub) -> None:
                     "flags given override it")
     sp.add_argument("--case", choices=list(CASE_NAMES), default=None,
                     help="actuators (default ideal)")
-    sp.add_argument("--controller", default=None, metavar="aatc|catc|lqr|MODULE:FUNCTION",
+    sp.add_argument("--controller", default=None, metavar="aatc|catc|lqr|observer|MODULE:FUNCTION",
                     help="default aatc; MODULE:FUNCTION is a block or factory of your own")
     for flag, what in (("--V-c", "speed command [ft/s]"), ("--h-c", "altitude command [ft]"),
                        ("--V0", "initial trim speed [ft/s]"),

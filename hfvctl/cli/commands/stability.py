@@ -99,7 +99,7 @@ def add_parser(sub) -> None:
     sp = sub.add_parser("stability", help=COMMANDS["stability"])
     sp.add_argument("--preset", type=_preset, default="tuned", metavar="NAME|FILE.toml",
                     help=preset_help())
-    sp.add_argument("--controller", default=None, metavar="aatc|catc|lqr|MODULE:FUNCTION",
+    sp.add_argument("--controller", default=None, metavar="aatc|catc|lqr|observer|MODULE:FUNCTION",
                     help="linearise the closed loop the simulations run with this controller "
                          "(any, a block of your own too) instead of the AATC preset's linear "
                          "part")

@@ -28,7 +28,7 @@ def add_parser(sub) -> None:
     sp.add_argument("--budget", type=int, default=100, help="evaluations (runs) per search")
     sp.add_argument("--seed", type=int, default=0, help="seed of the search and the noise")
     sp.add_argument("--case", choices=list(CASE_NAMES), default="hysteresis")
-    sp.add_argument("--controller", choices=["aatc", "catc", "lqr"], default="aatc")
+    sp.add_argument("--controller", choices=["aatc", "catc", "lqr", "observer"], default="aatc")
     sp.add_argument("--dispersion", default="10%", metavar="LEVEL|FILE",
                     help="the box: SPEC 9 groups at a level ('20%%') or a TOML file")
     sp.add_argument("--disturbance", metavar="FILE", help="disturbance profiles (TOML)")
