@@ -72,6 +72,40 @@ def _stats(rows: list[dict]) -> dict:
             "chattering": sum(str(r["chattering"]).lower() in ("true", "1") for r in ok)}
 
 
+#: The bending frequencies' dispersed extremes: ω1, ω2 ± L/2 (hfvctl.studies.dispersions),
+#: at L = 20 %, the larger of the two levels here.
+BENDING_SCALES = (0.9, 1.0, 1.1)
+
+
+def margins(controller: str) -> dict:
+    """Disk margins of the linearised loop (0.03 s servos) at δe and at Φ one at a time and
+    at both at once (python-control's MIMO definition, 1/μ(S − I/2) with S = I + T, T the
+    map from a perturbation of the commands to the commands), at each bending scale."""
+    import dataclasses
+
+    from hfvctl.loop.closedloop import ClosedLoopSpec
+    from hfvctl.loop.stability import _command_margins, closed_loop_linearisation
+    from hfvctl.model.params import HFVParams
+    from hfvctl.studies.limits import _mu_diagonal
+
+    omega = np.logspace(-4, 3, 1500)
+    out = {}
+    for scale in BENDING_SCALES:
+        p0 = HFVParams()
+        params = dataclasses.replace(p0, omega1=p0.omega1 * scale, omega2=p0.omega2 * scale)
+        spec = ClosedLoopSpec(controller=controller, preset="robust", params=params)
+        T = closed_loop_linearisation(spec)
+        single = _command_margins(T)
+        Tjw = np.asarray(T(1j * omega))
+        worst = max(_mu_diagonal(np.eye(2) + Tjw[:, :, k] - 0.5 * np.eye(2))
+                    for k in range(omega.size))
+        out[f"bending x{scale:g}"] = {
+            "max_real_pole": float(np.max(np.linalg.eigvals(T.A).real)),
+            "delta_e": single["delta_e"].disk_margin, "Phi": single["Phi"].disk_margin,
+            "simultaneous": 1.0 / worst}
+    return out
+
+
 def main(argv=None) -> int:
     from hfvctl._io import atomic_write_text
     from hfvctl.sim.disturbances import load_disturbances
@@ -90,6 +124,8 @@ def main(argv=None) -> int:
            "machine": f"{platform.machine()} {os.cpu_count()} cores", "seeds": list(SEEDS),
            "case": "hysteresis", "design_model": "nominal", "t_final": 200.0,
            "targets": TARGETS, "runs": {}}
+    out["margins"] = {c: margins(c) for c in ("aatc", "observer")}
+    print("margins", json.dumps(out["margins"]), flush=True)
     for label, level, disturbances in (("spec9_L10", 0.1, dist), ("clean_L20", 0.2, None)):
         for seed in SEEDS:
             spec = CampaignSpec(n=a.n, seed=seed, cases=("hysteresis",),

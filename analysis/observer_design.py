@@ -19,9 +19,20 @@ vehicle the design model misses, which the linearisations cannot see: gains that
 both linear checks diverged there within 1 s).
 
     python analysis/observer_design.py --budget 400 --workers 2   # ≈ 40 min
+    python analysis/observer_design.py --post-check-only          # ≈ 1 min
 
-Writes ``analysis/results/observer_design.json`` (every candidate, the best, robust's and
-the observer on robust's gains for comparison).
+What it found (``observer_design.json``, 408 candidates): the least cost, 0.407 (linear
+rms e_h 0.398 ft against `robust`'s 0.635), belongs to a candidate whose nominal δe margin
+(0.5995) misses 0.6 by 5e-4, so that the search never flew it (flown afterwards: all 24
+at L = 10 %, 22 of 24 at L = 20 %). Every candidate that flew all 24 at L = 20 % has rms
+e_h ≥ 0.75 ft, worse than `robust`: with this law, rejecting the noise (a faster altitude
+chain) and surviving the largest model errors (a gentle reaction to a start on a vehicle
+whose trim elevator is ~1.3 rad from the design model's) pull the gains apart. The
+default (``chosen``, rounded: ``DEFAULT_DESIGN``) is the least rms among the candidates
+that meet the linear constraints and fail at most one flight: rms e_h 0.385 ft, disk
+margins 0.82 (δe) and 0.84 (Φ), vehicle 16 lost at L = 20 %; it flies all 24 at
+L = 10 %, the level of the disturbance acceptance. The observer on `robust`'s own gains
+loses vehicle 16 too.
 """
 
 from __future__ import annotations
@@ -52,6 +63,9 @@ FIXED = {"omega_V": 2.0, "omega_Q": 8.0, "ki_h": 1.0, "lumped": "gamma",
 ROBUST_GAINS = {"k_h": 0.5, "k_gamma": 15.0, "k_theta": 3.0, "k_Q": 25.0, "ki_h": 0.2,
                 "ki_gamma": 10.0}
 NOMINAL_MARGIN, MODEL_MARGIN = 0.6, 0.5
+#: The default design: the least rms among the candidates that meet the linear constraints
+#: and fail at most this many of the training flights at L = 20 %.
+MAX_FAILED = 1
 #: Horizon of the nonlinear runs on the training vehicles [s]: the divergences of
 #: mismatched starts come within the first 5 s.
 RUN_HORIZON = 20.0
@@ -144,6 +158,41 @@ def evaluate(task) -> dict:
     return row
 
 
+def training_flights(kw: dict, level: float, n: int = 24) -> list[int]:
+    """The training vehicles (seed 0) at ``level`` a design fails to fly for RUN_HORIZON s."""
+    warnings.simplefilter("ignore")
+    from hfvctl.sim.scenarios import run
+    from hfvctl.studies.campaign import CampaignSpec
+
+    camp = CampaignSpec(n=n, seed=0, cases=("hysteresis",), controllers=("observer",),
+                        dispersion=f"{level}", t_final=RUN_HORIZON)
+    return [i for i in range(n)
+            if not run(camp.scenario(i, "hysteresis", "observer").replace(
+                controller_kwargs=kw)).ok]
+
+
+def post_check(out: dict) -> None:
+    """The default design (DEFAULT_DESIGN) and the best fully feasible candidate: their
+    flights on the training vehicles at L = 10 % and 20 %, their linear figures."""
+    from hfvctl.blocks.observer import DEFAULT_DESIGN
+
+    flown = [r for r in out["candidates"] if "runs_failed" in r]   # linear constraints met
+    feasible = [r for r in flown if not r["runs_failed"]]
+    chosen = min((r for r in flown if len(r["runs_failed"]) <= MAX_FAILED),
+                 key=lambda r: r["rms_e_h"], default=None)
+    out["chosen"] = chosen
+    checks = {"default": dict(DEFAULT_DESIGN)}
+    if feasible:
+        checks["best_flying_all_at_L20"] = min(feasible, key=lambda r: r["cost"])["kwargs"]
+    out["post_check"] = {}
+    for name, kw in checks.items():
+        row = evaluate((kw, 0, 0))
+        row["training_failures"] = {f"L{round(100 * lv)}": training_flights(kw, lv)
+                                    for lv in (0.1, 0.2)}
+        out["post_check"][name] = row
+        print(name, json.dumps(row), flush=True)
+
+
 def main(argv=None) -> int:
     import cma
 
@@ -157,7 +206,14 @@ def main(argv=None) -> int:
                          "nominal) a candidate must fly for RUN_HORIZON s")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--seed", type=int, default=1, help="CMA-ES's seed")
+    ap.add_argument("--post-check-only", action="store_true",
+                    help="only the post-check of the default design, added to the JSON")
     a = ap.parse_args(argv)
+    if a.post_check_only:
+        out = json.loads(OUT.read_text())
+        post_check(out)
+        atomic_write_text(OUT, json.dumps(out, indent=1) + "\n")
+        return 0
     t0 = time.perf_counter()
     rows = []
     es = cma.CMAEvolutionStrategy([0.0] * len(NAMES), 0.4,
@@ -190,6 +246,7 @@ def main(argv=None) -> int:
            "robust": {"rms_e_h": rms, "max_re": mx, "margin_delta_e": de, "margin_Phi": ph},
            "observer_on_robust_gains": refs[0], "best": best, "candidates": rows,
            "wall_time_s": time.perf_counter() - t0}
+    post_check(out)
     atomic_write_text(OUT, json.dumps(out, indent=1) + "\n")
     print(json.dumps(best, indent=1))
     return 0

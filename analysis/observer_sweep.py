@@ -1,7 +1,7 @@
 """The observer-based AATC (``hfvctl.blocks.observer``) on `robust`'s own gains against
 `robust` under SPEC 9's disturbances (issue 26, item 1, first measurement): the observer
-bandwidths ω_γ and ω_Q over a grid (ω_V = 2 rad/s), the paper's climb, hysteresis actuators, nominal model, the
-noise seeds 1, 2, 3; rms e_h, max |e_h| and rms e_V after 20 s.
+bandwidths ω_γ and ω_Q over a grid (ω_V = 2 rad/s), the paper's climb, hysteresis
+actuators, nominal model, the noise seeds 1, 2, 3; rms e_h, max |e_h| and rms e_V after 20 s.
 
     python analysis/observer_sweep.py      # ≈ 1 min on 2 cores
 

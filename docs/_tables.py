@@ -212,10 +212,51 @@ def observer_sweep(results: dict) -> str:
     return "\n".join(rows)
 
 
+def observer_acceptance(results: dict) -> str:
+    """`robust` and the observer law on the same held-out samples, per seed
+    (``observer_acceptance.json``)."""
+    data = results.get("observer_acceptance")
+    if not data:
+        return ""
+    rows = ["| runs | seed | law | finished | runs with δe jumps | p95 max \\|e_h\\| after 20 s "
+            "[ft] | median \\|e_V(200)\\| [ft/s] | meet `robust`'s targets (95 % interval) |",
+            "|---|---|---|---|---|---|---|---|"]
+    for key, entry in data["runs"].items():
+        label, seed = key.split("/")
+        what = ("SPEC 9 disturbances, L = 10 %" if label.startswith("spec9")
+                else "no disturbance, L = 20 %")
+        for law in ("aatc", "observer"):
+            e = entry[law]
+            lo, hi = e["meets_interval_95"]
+            rows.append(f"| {what} | {seed.removeprefix('seed')} | "
+                        f"{LAW_NAMES['robust'] if law == 'aatc' else LAW_NAMES[law]} | "
+                        f"{e['finished']} / {e['n']} | {e['with_delta_e_jumps']} | "
+                        f"{e['p95_max_e_h_after_20']:.2f} | {e['median_abs_e_V_200']:.1e} | "
+                        f"{e['meets_robust_targets']} / {e['n']} ({100 * lo:.1f}–"
+                        f"{100 * hi:.1f} %) |")
+    return "\n".join(rows)
+
+
+def observer_margins(results: dict) -> str:
+    """Disk margins of both laws' linearised loops at the bending extremes."""
+    data = (results.get("observer_acceptance") or {}).get("margins")
+    if not data:
+        return ""
+    rows = ["| law | bending frequencies | δe | Φ | both at once |", "|---|---|---|---|---|"]
+    for law, by in data.items():
+        for scale, m in by.items():
+            rows.append(f"| {LAW_NAMES['robust'] if law == 'aatc' else LAW_NAMES[law]} | "
+                        f"{scale.replace('bending ', '')} | {m['delta_e']:.2f} | "
+                        f"{m['Phi']:.2f} | {m['simultaneous']:.2f} |")
+    return "\n".join(rows)
+
+
 def all_tables(results: dict) -> dict:
     return {"sil_rates": sil_rates(results), "sil_campaign": sil_campaign(results),
             "sil_campaign_lqr": sil_campaign(results, "sil_campaign_lqr"),
             "tuned_floor": tuned_floor(results), "limit_sensitivity": limit_sensitivity(results),
             "limit_pareto": limit_pareto(results), "limit_grid": limit_grid(results),
             "internal_model": internal_model(results),
-            "observer_sweep": observer_sweep(results)}
+            "observer_sweep": observer_sweep(results),
+            "observer_acceptance": observer_acceptance(results),
+            "observer_margins": observer_margins(results)}

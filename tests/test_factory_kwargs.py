@@ -136,9 +136,9 @@ def test_simulate_flags_and_the_scenario_file_rerun_to_the_same_numbers(tmp_path
     (["simulate", "--controller-kwarg", "h_k=0.3"], "'aatc' takes none"),
     (["simulate", "--controller-kwarg", "h_k"], "expected NAME=VALUE"),
     (["simulate", "--controller", FACTORY, "--controller-kwarg", "h_k=nan"], "h_k must be finite"),
-    (["campaign", "--n", "1", "--controller-kwarg", "h_k=0.3"], "exactly one MODULE:FUNCTION"),
+    (["campaign", "--n", "1", "--controller-kwarg", "h_k=0.3"], "exactly one factory"),
     (["campaign", "--n", "1", "--controllers", f"{FACTORY},userblocks.blocks:aatc_again",
-      "--controller-kwarg", "h_k=0.3"], "exactly one MODULE:FUNCTION"),
+      "--controller-kwarg", "h_k=0.3"], "exactly one factory"),
 ])
 def test_bad_keyword_argument_flags_are_one_line_exit_2(tmp_path, args, words):
     proc = _cli(args + ["--t-final", "1", "--no-figures", "--out", str(tmp_path / "o")])

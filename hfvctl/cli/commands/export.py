@@ -33,7 +33,8 @@ def cmd_export(args) -> int:
 def add_parser(sub) -> None:
     """Register ``export`` on the subparsers ``sub``."""
     sp = sub.add_parser("export", help=COMMANDS["export"])
-    sp.add_argument("--controller", default="aatc", metavar="aatc|catc|lqr|observer|MODULE:FUNCTION",
+    sp.add_argument("--controller", default="aatc",
+                    metavar="aatc|catc|lqr|observer|MODULE:FUNCTION",
                     help="the law to export (a block of your own must trace)")
     sp.add_argument("--preset", type=_preset, default="tuned", metavar="NAME|FILE.toml",
                     help=preset_help())
