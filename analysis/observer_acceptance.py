@@ -12,7 +12,7 @@ only; seeds 0-3 were used by the tunes and the seed replication):
   at SPEC 9's magnitudes, L = 10 %, seed 4: how many runs converge (|e_V(200)| ≤ 1e-4
   ft/s and |e_h(200)| ≤ 1e-3 ft).
 
-    python analysis/observer_acceptance.py --workers 2     # ≈ 35 min on 2 cores
+    python analysis/observer_acceptance.py --workers 2     # ≈ 25 min on 2 cores
 
 Writes ``analysis/results/observer_acceptance.json``; the campaign stores go to
 ``--store`` (default a temporary directory) and resume when rerun.
@@ -151,6 +151,30 @@ def main(argv=None) -> int:
             print(label, seed, json.dumps(entry), flush=True)
             out["wall_time_s"] = time.perf_counter() - t0
             atomic_write_text(OUT, json.dumps(out, indent=1) + "\n")  # partial results kept
+    # item 3 on dispersed vehicles: constants and steps at SPEC 9's magnitudes converge
+    from hfvctl.sim.disturbances import Constant, Disturbances, Step
+
+    out["internal_model_L10"] = {}
+    for signal, value in (("d_V", 0.5), ("d_gamma", 1e-4), ("d_Q", 1e-3)):
+        for kind, profile in (("constant", Constant(value)),
+                              ("step", Step(t0=20.0, value=value))):
+            spec = CampaignSpec(n=a.n, seed=SEEDS[0], cases=("hysteresis",),
+                                controllers=("observer",), dispersion="0.1",
+                                disturbances=Disturbances(**{signal: profile}),
+                                t_final=200.0)
+            d = a.store / f"internal_{signal}_{kind}"
+            run_campaign(spec, d, workers=a.workers)
+            rows = read_rows(d / "runs.csv")
+            ok = [r for r in rows if r["status"] == "ok"]
+            converged = sum(abs(_f(r, "e_V_final")) <= TARGETS["e_V_200"]
+                            and abs(_f(r, "e_h_final")) <= TARGETS["e_h_200"] for r in ok)
+            entry = {"n": len(rows), "finished": len(ok), "converged": converged,
+                     "worst_abs_e_V_200": max(abs(_f(r, "e_V_final")) for r in ok),
+                     "worst_abs_e_h_200": max(abs(_f(r, "e_h_final")) for r in ok)}
+            out["internal_model_L10"][f"{signal}/{kind}"] = entry
+            print("internal", signal, kind, json.dumps(entry), flush=True)
+            out["wall_time_s"] = time.perf_counter() - t0
+            atomic_write_text(OUT, json.dumps(out, indent=1) + "\n")
     print(OUT)
     return 0
 

@@ -23,16 +23,17 @@ both linear checks diverged there within 1 s).
 
 What it found (``observer_design.json``, 408 candidates): the least cost, 0.407 (linear
 rms e_h 0.398 ft against `robust`'s 0.635), belongs to a candidate whose nominal δe margin
-(0.5995) misses 0.6 by 5e-4, so that the search never flew it (flown afterwards: all 24
-at L = 10 %, 22 of 24 at L = 20 %). Every candidate that flew all 24 at L = 20 % has rms
-e_h ≥ 0.75 ft, worse than `robust`: with this law, rejecting the noise (a faster altitude
-chain) and surviving the largest model errors (a gentle reaction to a start on a vehicle
-whose trim elevator is ~1.3 rad from the design model's) pull the gains apart. The
-default (``chosen``, rounded: ``DEFAULT_DESIGN``) is the least rms among the candidates
-that meet the linear constraints and fail at most one flight: rms e_h 0.385 ft, disk
-margins 0.82 (δe) and 0.84 (Φ), vehicle 16 lost at L = 20 %; it flies all 24 at
-L = 10 %, the level of the disturbance acceptance. The observer on `robust`'s own gains
-loses vehicle 16 too.
+(0.5995) misses 0.6 by 5e-4, so that the search never flew it; the post-check does: all
+24 at L = 10 %, 22 of 24 at L = 20 %. Rounded, it is the default design
+(``DEFAULT_DESIGN``). Every candidate that flew all 24 at L = 20 % has rms e_h ≥ 0.75 ft,
+worse than `robust`: with this law, rejecting the noise (a faster altitude chain) and
+surviving the largest model errors (a gentle reaction to a start on a vehicle whose trim
+elevator is ~1.3 rad from the design model's) pull the gains apart. The candidate with
+the least rms among those that lose at most one flight (0.385 ft, disk margins 0.82 at
+δe and 0.84 at Φ, k_Q = 54.6) was measured too (``analysis/observer_acceptance.py`` with
+it as the default): δe jumps in 48 and 42 of the 200 SPEC 9 runs of seeds 4 and 5, and
+the same losses at L = 20 % (182, 178 of 200); the default's k_Q = 22.2 has none. The
+observer on `robust`'s own gains loses vehicle 16 too.
 """
 
 from __future__ import annotations
@@ -63,9 +64,6 @@ FIXED = {"omega_V": 2.0, "omega_Q": 8.0, "ki_h": 1.0, "lumped": "gamma",
 ROBUST_GAINS = {"k_h": 0.5, "k_gamma": 15.0, "k_theta": 3.0, "k_Q": 25.0, "ki_h": 0.2,
                 "ki_gamma": 10.0}
 NOMINAL_MARGIN, MODEL_MARGIN = 0.6, 0.5
-#: The default design: the least rms among the candidates that meet the linear constraints
-#: and fail at most this many of the training flights at L = 20 %.
-MAX_FAILED = 1
 #: Horizon of the nonlinear runs on the training vehicles [s]: the divergences of
 #: mismatched starts come within the first 5 s.
 RUN_HORIZON = 20.0
@@ -178,12 +176,13 @@ def post_check(out: dict) -> None:
 
     flown = [r for r in out["candidates"] if "runs_failed" in r]   # linear constraints met
     feasible = [r for r in flown if not r["runs_failed"]]
-    chosen = min((r for r in flown if len(r["runs_failed"]) <= MAX_FAILED),
-                 key=lambda r: r["rms_e_h"], default=None)
-    out["chosen"] = chosen
+    losing_one = min((r for r in flown if len(r["runs_failed"]) <= 1),
+                     key=lambda r: r["rms_e_h"], default=None)
     checks = {"default": dict(DEFAULT_DESIGN)}
     if feasible:
         checks["best_flying_all_at_L20"] = min(feasible, key=lambda r: r["cost"])["kwargs"]
+    if losing_one:
+        checks["least_rms_losing_at_most_one"] = losing_one["kwargs"]
     out["post_check"] = {}
     for name, kw in checks.items():
         row = evaluate((kw, 0, 0))

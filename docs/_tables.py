@@ -251,6 +251,15 @@ def observer_margins(results: dict) -> str:
     return "\n".join(rows)
 
 
+def observer_internal_L10(results: dict) -> str:
+    """Converged runs of the observer law per constant / step disturbance, as a sentence."""
+    data = (results.get("observer_acceptance") or {}).get("internal_model_L10")
+    if not data:
+        return "(not measured)"
+    return "; ".join(f"{e['converged']} / {e['n']} ({key.replace('/', ', ')})"
+                     for key, e in data.items())
+
+
 def all_tables(results: dict) -> dict:
     return {"sil_rates": sil_rates(results), "sil_campaign": sil_campaign(results),
             "sil_campaign_lqr": sil_campaign(results, "sil_campaign_lqr"),
@@ -259,4 +268,5 @@ def all_tables(results: dict) -> dict:
             "internal_model": internal_model(results),
             "observer_sweep": observer_sweep(results),
             "observer_acceptance": observer_acceptance(results),
-            "observer_margins": observer_margins(results)}
+            "observer_margins": observer_margins(results),
+            "observer_internal_L10": observer_internal_L10(results)}

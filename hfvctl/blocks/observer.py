@@ -26,15 +26,15 @@ g_V = ∂V̇/∂Φ, g_γ = ∂γ̇/∂α and g_Q = ∂Q̇/∂δe of the design m
 without its derivative, would otherwise lag).
 
 The default design (:data:`DEFAULT_DESIGN`, ``analysis/observer_design.py``): the γ
-channel lumped, ω = 2, 0.244, 8 rad/s and the h, γ, θ, Q stage gains re-tuned with it on
-the linearised loop (cruise trim, 0.03 s servos) for a small rms altitude error under
-SPEC 9's d_γ and d_Q spectra (0.38 ft against `robust`'s 0.63) with disk margins 0.82 at
-δe and 0.84 at Φ; the other settings are `robust`'s. Why the gains move with the observer: the
+channel lumped, ω = 2, 0.334, 8 rad/s and the h, γ, θ, Q stage gains re-tuned with it on
+the linearised loop (cruise trim, 0.03 s servos) to the least rms altitude error under
+SPEC 9's d_γ and d_Q spectra (0.40 ft against `robust`'s 0.63) with disk margins ≈ 0.6 at
+δe and at Φ; the other settings are `robust`'s. Why the gains move with the observer: the
 γ compensation reaches the flight path only through the θ and Q stages, and `robust`'s
 altitude chain peaks at 1–3 rad/s (|e_h/d_γ| above the open loop's V/ω² there), exactly
 where the noise is; an observer on `robust`'s gains alone gains ≤ 15 %. The price: it
 flies every training vehicle at L = 10 % but not the largest model errors at L = 20 %
-(1 of 24), where `robust` does (the results page on the disturbance limit).
+(2 of 24), where `robust` does (the results page on the disturbance limit).
 
 Measured signals: V, h, γ, θ, Q (those every built-in law reads); the gyro is taken not
 to see the bending (ψ1 = ψ2 = 0 in the design model: the bending does not enter the
@@ -91,9 +91,9 @@ OBSERVER_OUTPUTS = ("Phi_cmd", "delta_e_cmd", "e_V", "e_h", "d_hat_V", "d_hat_ga
 #: bandwidths ω [rad/s], the channels lumped, κ [-], and the stage gains replacing the
 #: preset's (k_h [ft/s per ft], k_γ [rad per rad], k_θ [rad/s per rad], k_Q [rad per
 #: rad/s], k_i,h [ft/s per ft·s], k_i,γ [rad per rad·s]; None: the preset's own).
-DEFAULT_DESIGN = {"omega_V": 2.0, "omega_gamma": 0.244, "omega_Q": 8.0, "lumped": "gamma",
-                  "rate_feedforward": 0.0, "k_h": 1.456, "k_gamma": 27.3, "k_theta": 2.235,
-                  "k_Q": 54.6, "ki_h": 1.0, "ki_gamma": 0.907}
+DEFAULT_DESIGN = {"omega_V": 2.0, "omega_gamma": 0.334, "omega_Q": 8.0, "lumped": "gamma",
+                  "rate_feedforward": 0.0, "k_h": 1.55, "k_gamma": 20.2, "k_theta": 3.18,
+                  "k_Q": 22.2, "ki_h": 1.0, "ki_gamma": 1.28}
 #: Channels whose known part may be reduced to their control's linear effect.
 CHANNELS = ("V", "gamma", "Q")
 
