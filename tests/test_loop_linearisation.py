@@ -22,6 +22,9 @@ from hfvctl.loop.stability import (
 )
 
 FACTORY = "userblocks.blocks:aatc_gains"
+#: A gain margin above this (120 dB) is no limit: the loop gain at its phase crossover is
+#: below 1e-6, where two linearisations' rounding decides its digits.
+NO_GAIN_LIMIT = 1e6
 
 
 @pytest.mark.parametrize("preset", ["tuned", "robust"])
@@ -33,8 +36,14 @@ def test_the_python_control_loop_gives_the_margins_of_the_law_linearised_by_hand
         want = loop_margins(preset, loop, servo_tau=0.03)
         # two central-difference linearisations, O(step²) = 1e-10 apart; margins to 1e-8
         for field in ("disk_margin", "phase_margin", "gain_crossover", "gain_margin"):
-            assert getattr(got[loop], field) == pytest.approx(getattr(want, field),
-                                                              rel=1e-8), (loop, field)
+            g, w = getattr(got[loop], field), getattr(want, field)
+            if field == "gain_margin" and w > NO_GAIN_LIMIT:
+                # |L| at the phase crossover is at the linearisations' rounding level (the
+                # Φ loop of `tuned`: ~1e-15), so the number is noise and may be inf; both
+                # routes must only agree that no gain limits the loop
+                assert g > NO_GAIN_LIMIT, (loop, field, g, w)
+                continue
+            assert g == pytest.approx(w, rel=1e-8), (loop, field)
 
 
 def test_lqr_margins_are_the_design_margins():
