@@ -1,7 +1,7 @@
 """The observer-based AATC (``--controller observer``, its default design) against `robust`
 on dispersed vehicles (issue 26, item 1's acceptance): hysteresis actuators, design model
-nominal, 200 s, on held-out seeds 4 and 5 (the design saw the linearised nominal model
-only; seeds 0-3 were used by the tunes and the seed replication):
+nominal, 200 s, on held-out seeds 4 and 5 (the design saw the nominal model and seed 0's
+vehicles; seeds 0-3 were used by the tunes and the seed replication):
 
 * SPEC 9's disturbances at L = 10 %: finished runs, δe jumps (``delta_e_cmd.jumps`` and
   ``delta_e.jumps``), p95 of max |e_h| after 20 s, median |e_V(200)|, with `robust` on the
@@ -83,10 +83,12 @@ def margins(controller: str) -> dict:
     map from a perturbation of the commands to the commands), at each bending scale."""
     import dataclasses
 
+    import control as ct
+
     from hfvctl.loop.closedloop import ClosedLoopSpec
     from hfvctl.loop.stability import _command_margins, closed_loop_linearisation
     from hfvctl.model.params import HFVParams
-    from hfvctl.studies.limits import _mu_diagonal
+    from hfvctl.studies.limits import simultaneous_disk_margin
 
     omega = np.logspace(-4, 3, 1500)
     out = {}
@@ -96,13 +98,12 @@ def margins(controller: str) -> dict:
         spec = ClosedLoopSpec(controller=controller, preset="robust", params=params)
         T = closed_loop_linearisation(spec)
         single = _command_margins(T)
-        Tjw = np.asarray(T(1j * omega))
-        worst = max(_mu_diagonal(np.eye(2) + Tjw[:, :, k] - 0.5 * np.eye(2))
-                    for k in range(omega.size))
+        # the loop at the plant inputs from T (c = −L (c + w)): L = −T (I + T)⁻¹
+        loop = ct.feedback(-T, np.eye(2), sign=1)
         out[f"bending x{scale:g}"] = {
             "max_real_pole": float(np.max(np.linalg.eigvals(T.A).real)),
             "delta_e": single["delta_e"].disk_margin, "Phi": single["Phi"].disk_margin,
-            "simultaneous": 1.0 / worst}
+            "simultaneous": simultaneous_disk_margin(loop, omega)}
     return out
 
 

@@ -212,6 +212,10 @@ def observer_sweep(results: dict) -> str:
     return "\n".join(rows)
 
 
+#: The controllers of ``observer_acceptance.json`` by their labels (`aatc` ran `robust`).
+_ACCEPTANCE_LAWS = {"aatc": LAW_NAMES["robust"], "observer": LAW_NAMES["observer"]}
+
+
 def observer_acceptance(results: dict) -> str:
     """`robust` and the observer law on the same held-out samples, per seed
     (``observer_acceptance.json``)."""
@@ -225,11 +229,10 @@ def observer_acceptance(results: dict) -> str:
         label, seed = key.split("/")
         what = ("SPEC 9 disturbances, L = 10 %" if label.startswith("spec9")
                 else "no disturbance, L = 20 %")
-        for law in ("aatc", "observer"):
+        for law, name in _ACCEPTANCE_LAWS.items():
             e = entry[law]
             lo, hi = e["meets_interval_95"]
-            rows.append(f"| {what} | {seed.removeprefix('seed')} | "
-                        f"{LAW_NAMES['robust'] if law == 'aatc' else LAW_NAMES[law]} | "
+            rows.append(f"| {what} | {seed.removeprefix('seed')} | {name} | "
                         f"{e['finished']} / {e['n']} | {e['with_delta_e_jumps']} | "
                         f"{e['p95_max_e_h_after_20']:.2f} | {e['median_abs_e_V_200']:.1e} | "
                         f"{e['meets_robust_targets']} / {e['n']} ({100 * lo:.1f}–"
@@ -245,7 +248,7 @@ def observer_margins(results: dict) -> str:
     rows = ["| law | bending frequencies | δe | Φ | both at once |", "|---|---|---|---|---|"]
     for law, by in data.items():
         for scale, m in by.items():
-            rows.append(f"| {LAW_NAMES['robust'] if law == 'aatc' else LAW_NAMES[law]} | "
+            rows.append(f"| {_ACCEPTANCE_LAWS[law]} | "
                         f"{scale.replace('bending ', '')} | {m['delta_e']:.2f} | "
                         f"{m['Phi']:.2f} | {m['simultaneous']:.2f} |")
     return "\n".join(rows)

@@ -162,3 +162,22 @@ def test_simulate_takes_the_observer_by_name(tmp_path, capsys):
     assert metrics["controller"] == "observer"
     assert metrics["e_h"]["final"] == pytest.approx(float(direct["e_h"][-1]), rel=1e-9)
     assert (out / "hysteresis_observer_states_controls.png").stat().st_size > 0
+
+
+def test_the_lumped_channels_are_structure_and_each_choice_runs_python_controls_answer():
+    # `lumped` is closed over (not a parameter): two choices are two graphs, and the
+    # compiled run of each, one after the other, is python-control's own run
+    from hfvctl.sim.tracing import structure_key
+
+    keys = {structure_key(observer_controller(lumped=lump)) for lump in ("gamma", "")}
+    assert None not in keys and len(keys) == 2
+    for lump in ("gamma", "", "gamma"):
+        sc = Scenario(case="hysteresis", controller="observer", t_final=10.0,
+                      controller_kwargs={"lumped": lump})
+        fast, ref = run(sc), run(sc, backend="interconnect")
+        assert fast.backend == "compiled" and ref.backend == "interconnect"
+        # two integrators at the default rtol 1e-8 on kinked (hysteresis) right-hand
+        # sides: measured 1.2e-6 of the error's peak; the other choice's trace would be
+        # off by the whole error (e_h(30) is +0.0076 ft with γ lumped, −0.0048 without)
+        peak = float(np.max(np.abs(ref["e_h"])))
+        np.testing.assert_allclose(fast["e_h"], ref["e_h"], rtol=0, atol=1e-5 * peak)
