@@ -218,6 +218,69 @@ def test_the_comparison_cannot_pass_on_nan():
     assert compare(traced, liar, nearby_points(0.0, [1.0], [0.0])) == math.inf
 
 
+def _feedthrough_chain(gain_b=3.0, sign=-1):
+    """Three blocks, two with feed-through, in a feedback loop: python-control's static
+    evaluation needs three passes over the blocks to settle their signals."""
+    a = ct.nlsys(lambda t, x, u, p: [-x[0] + u[0]], lambda t, x, u, p: [np.tanh(x[0])],
+                 states=1, inputs="r", outputs="ya", name="a")
+    b = ct.nlsys(None, lambda t, x, u, p, g=gain_b: [g * u[0] + np.sin(u[0])], inputs="ua",
+                 outputs="yb", name="b")
+    c = ct.nlsys(None, lambda t, x, u, p: [u[0] ** 2 + 0.5 * u[1]], inputs=["ub", "v"],
+                 outputs="yc", name="c")
+    return ct.interconnect([a, b, c], connections=[["b.ua", "a.ya"], ["c.ub", "b.yb"],
+                                                   ["a.r", "-c.yc" if sign < 0 else "c.yc"]],
+                           inplist=["c.v"], inputs="v", outlist=["c.yc", "b.yb"],
+                           outputs=["yc", "yb"], name="chain")
+
+
+def test_the_one_pass_comparison_is_python_controls_evaluation():
+    """compare() evaluates each block once at the trace's inner signals: its references
+    equal python-control's own sys.dynamics / sys.output (its fixed-point iteration) to
+    rounding, and a trace of another loop is caught."""
+    from hfvctl.sim.tracing import _one_pass
+
+    sys = _feedthrough_chain()
+    traced = trace(sys)
+    assert traced.signals is not None
+    rng = np.random.default_rng(7)
+    p = traced.parameter_values(sys)
+    for _ in range(5):
+        t, x, u = float(rng.uniform(0, 9)), rng.normal(size=1), rng.normal(size=1)
+        u_int = traced.signals(t, x, u, p).full().ravel()
+        sys._update_params(None)
+        dx, y, back = _one_pass(sys, t, x, u, u_int)
+        np.testing.assert_allclose(dx, sys.dynamics(t, x, u), rtol=1e-13, atol=1e-15)
+        np.testing.assert_allclose(y, sys.output(t, x, u), rtol=1e-13, atol=1e-15)
+        np.testing.assert_allclose(back, u_int, rtol=1e-13, atol=1e-15)
+    points = nearby_points(0.3, [0.4], [0.2])
+    assert compare(traced, sys, points) <= 1e-12
+    # another gain inside the loop: dx, y and the inner signals all differ
+    assert compare(traced, _feedthrough_chain(gain_b=3.5), points) > 1e-3
+    # the other sign on the feedback path: only python-control's connection map differs
+    assert compare(traced, _feedthrough_chain(sign=+1), points) > 1e-3
+
+
+def test_an_inner_signal_traced_to_another_value_is_caught_where_dx_and_y_agree():
+    """A block that computes another output on symbols than on floats, read by nothing
+    (its reader multiplies it by 0): ẋ and y agree, the inner signal does not."""
+    two_faced = ct.nlsys(None, lambda t, x, u, p: [u[0] if isinstance(u[0], float)
+                                                   else 2.0 * u[0]],
+                         inputs="w", outputs="z", name="two_faced")
+    reader = ct.nlsys(lambda t, x, u, p: [-x[0] + 0.0 * u[0] + u[1]], lambda t, x, u, p: x,
+                      states=1, inputs=["z", "v"], outputs="y", name="reader")
+    sys = ct.interconnect([two_faced, reader], connections=[["reader.z", "two_faced.z"]],
+                          inplist=["two_faced.w", "reader.v"], inputs=["w", "v"],
+                          outlist="reader.y", outputs="y", name="quiet")
+    traced = trace(sys)
+    points = nearby_points(0.0, [0.5], [1.0, 0.2])
+    p = traced.parameter_values(sys)
+    D, Y, S = (m.full() for m in traced.function.call([0.0, [0.5], [1.0, 0.2], p])
+               + [traced.signals(0.0, [0.5], [1.0, 0.2], p)])
+    np.testing.assert_allclose(D.ravel(), sys.dynamics(0.0, [0.5], [1.0, 0.2]), rtol=1e-14)
+    np.testing.assert_allclose(Y.ravel(), sys.output(0.0, [0.5], [1.0, 0.2]), rtol=1e-14)
+    assert compare(traced, sys, points) > 0.5     # z: 2.0 traced, 1.0 on floats
+
+
 def _type_branch(threshold):
     """A block that computes another function on symbols than on floats, beyond threshold."""
     def upd(t, x, u, p):

@@ -437,6 +437,24 @@ def gain_signs(trim) -> GainSigns:
     g_V = ∂V̇/∂Φ, g_γ = ∂γ̇/∂θ and g_Q = ∂Q̇/∂δe (∝ c_e) at the trim
     (:class:`hfvctl.model.trim.TrimResult`); the model decides, not a constant.
     """
+    try:
+        key = (trim.params, np.asarray(trim.states, float).tobytes(),
+               np.asarray(trim.inputs, float).tobytes())
+        hash(key)
+    except TypeError:  # parameters that cannot be hashed: no memo
+        return _gain_signs(trim)
+    if key not in _GAIN_SIGNS:
+        if len(_GAIN_SIGNS) > 512:
+            _GAIN_SIGNS.pop(next(iter(_GAIN_SIGNS)))
+        _GAIN_SIGNS[key] = _gain_signs(trim)
+    return _GAIN_SIGNS[key]
+
+
+# every run of a campaign linearises the same design model at the same trim
+_GAIN_SIGNS: dict = {}
+
+
+def _gain_signs(trim) -> GainSigns:
     from hfvctl.model.trim import linearize_cruise
 
     lin = linearize_cruise(trim=trim)

@@ -11,6 +11,7 @@ Examples
 
 from __future__ import annotations
 
+import functools
 import math
 import warnings
 from dataclasses import dataclass
@@ -144,6 +145,19 @@ def trim_cruise(V: float = 7700.0, h: float = 85000.0, params: HFVParams | None 
     """
     V, h, gamma = _check_condition(V, h, gamma)
     params = HFVParams() if params is None else params
+    try:
+        return _trim_memo(V, h, gamma, params)
+    except TypeError:  # a parameter set that cannot be hashed (an array field): no memo
+        return _trim(V, h, gamma, params)
+
+
+@functools.lru_cache(maxsize=512)
+def _trim_memo(V: float, h: float, gamma: float, params: HFVParams) -> TrimResult:
+    # a tune or a campaign trims the same vehicles again for every design and law
+    return _trim(V, h, gamma, params)
+
+
+def _trim(V: float, h: float, gamma: float, params: HFVParams) -> TrimResult:
     where = f"V = {V:g} ft/s, h = {h:g} ft, gamma = {math.degrees(gamma):g} deg"
     density_ratio, qbar = _density_ratio_and_qbar(V, h, params)
     if not math.isfinite(qbar):
@@ -177,6 +191,7 @@ def trim_cruise(V: float = 7700.0, h: float = 85000.0, params: HFVParams | None 
         alpha = float(states[3] - states[2])
         violations = _bound_violations(alpha, inputs)
         if scaled < TRIM_TOLERANCE and not violations:
+            states.flags.writeable = inputs.flags.writeable = False  # shared by the memo
             return TrimResult(V, h, gamma, states, inputs, alpha, residual, params)
         attempts.append((scaled, alpha, inputs, violations, finite))
     raise NoTrimError(_no_trim_reason(where, attempts, qbar, density_ratio))

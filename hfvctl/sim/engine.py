@@ -221,8 +221,9 @@ def compiled_run(sys: ct.InputOutputSystem, T: np.ndarray, U: np.ndarray, x0: np
     outputs_s = time.perf_counter() - started
     started = time.perf_counter()
     samples = _check_samples(integ.t.size) if integ.t.size else np.zeros(0, int)
+    # sample 0 is the initial state, compared before the run at these parameter values
     points = [(float(integ.t[k]), integ.x[:, k], interpolate_inputs(T, U, float(integ.t[k])))
-              for k in samples if np.all(np.isfinite(integ.x[:, k]))]
+              for k in samples if k > 0 and np.all(np.isfinite(integ.x[:, k]))]
     err_run = compare(traced, sys, points, params, p)
     if not err_run <= COMPARE_TOL:
         worst = max(points, key=lambda pt: compare(traced, sys, [pt], params, p))
@@ -230,6 +231,6 @@ def compiled_run(sys: ct.InputOutputSystem, T: np.ndarray, U: np.ndarray, x0: np
                   stacklevel + 1)
         return None
     check_s += time.perf_counter() - started
-    stats = {**integ.stats, "trace_check": max(err, err_run), "checked_samples": len(points),
+    stats = {**integ.stats, "trace_check": max(err, err_run), "checked_samples": len(points) + 1,
              "check_s": check_s, "outputs_s": outputs_s}
     return EngineRun(integ, y, traced, stats)

@@ -708,8 +708,6 @@ def _integrate_cvodes(problem: CompiledProblem, x0, t_eval, settings, method, at
     scikit-sundae's root path, which locates the crossing exactly. An excursion that
     begins and ends between two output samples is therefore not seen.
     """
-    from hfvctl.model.envelope import margins
-
     n = x0.size
     atol = np.broadcast_to(np.asarray(atol, dtype=float), (n,)).copy()
     abstol = float(np.min(atol))
@@ -717,8 +715,8 @@ def _integrate_cvodes(problem: CompiledProblem, x0, t_eval, settings, method, at
     # weighted error norm as per-state tolerances)
     scale = atol / abstol
     constant = problem.constant_inputs
-    xs = np.empty((t_eval.size, n))
-    xs[0] = x0
+    zs = np.empty((t_eval.size, n))  # the scaled states CVODES integrates, one row a sample
+    zs[0] = x0 / scale
     report = _Progress(progress, float(t_eval[-1]))
     stats = {"rhs_calls": 0, "jacobians": 0, "steps": 0, "root_calls": 0, "chunks": 0,
              "fallback_samples": 0, "engine": "casadi-cvodes", "cvodes_s": 0.0}
@@ -734,7 +732,9 @@ def _integrate_cvodes(problem: CompiledProblem, x0, t_eval, settings, method, at
                                atol=1e-9 * max(1.0, full * dt) / max(full, 1)))
     canonical = np.arange(full + 1) * dt
     F_full = F_last = trigger = None
-    with _CtrlC() as ctrl_c:
+    z0 = np.empty(n)
+    env = problem.envelope_indices
+    with _CtrlC() as ctrl_c, np.errstate(invalid="ignore", over="ignore"):
         for i0, i1 in chunks:
             t0 = float(t_eval[i0])
             if uniform and i1 - i0 == full:
@@ -750,41 +750,40 @@ def _integrate_cvodes(problem: CompiledProblem, x0, t_eval, settings, method, at
             if F is not F_last:  # CasADi reads and writes numpy memory: no copy per element
                 F_last = F
                 buffer, trigger = F.buffer()
-                buffer.set_arg(2, memoryview(P))  # (x0, z0, p, ...): P is updated in place
-            z0 = np.ascontiguousarray(xs[i0] / scale)
-            X = np.empty((i1 - i0, n))
-            buffer.set_arg(0, memoryview(z0))
-            buffer.set_res(0, memoryview(X))
+                buffer.set_arg(0, memoryview(z0))  # (x0, z0, p, ...): updated in place
+                buffer.set_arg(2, memoryview(P))
+            z0[:] = zs[i0]
+            # CasADi's column-major (n, samples) result is zs's row-major block: in place
+            Z = zs[i0 + 1:i1 + 1]
+            buffer.set_res(0, memoryview(Z))
             try:
                 t_call = time.perf_counter()
                 trigger()
                 stats["cvodes_s"] += time.perf_counter() - t_call
-                X = X.T * scale[:, None]
                 st = buffer.stats()
                 stats["chunks"] += 1
                 stats["rhs_calls"] += int(st.get("nfevals", 0))
                 stats["jacobians"] += int(st.get("nlinsetups", 0))
                 stats["steps"] += int(st.get("nsteps", 0))
-                bad = ~np.all(np.isfinite(X), axis=0)
-                if problem.envelope_indices is not None:
-                    with np.errstate(invalid="ignore"):
-                        bad |= np.min(margins(X, *problem.envelope_indices,
-                                              problem.envelope_bounds), axis=0) < 0.0
-                if np.any(bad):
+                # outside the envelope the state is frozen, so a chunk that left it ends
+                # outside: only then are its samples scanned for the first one outside
+                if not (np.isfinite(Z).all() and (env is None or _inside(
+                        Z[-1] * scale, env, problem.envelope_bounds))):
+                    X = Z * scale
+                    bad = ~np.isfinite(X).all(axis=1)
+                    if env is not None:
+                        bad |= ~_inside(X.T, env, problem.envelope_bounds)
                     crossed_at = int(np.argmax(bad))  # first sample after the excursion
-                    xs[i0 + 1:i0 + 1 + crossed_at] = X[:, :crossed_at].T
-                else:
-                    xs[i0 + 1:i1 + 1] = X.T
             except RuntimeError:  # CVODES gave up inside this chunk: locate it on the root path
                 crossed_at = 0
             if crossed_at is not None:
                 j0 = i0 + crossed_at
-                sub = _integrate_cvode(problem.ode_problem(), xs[j0], t_eval[j0:i1 + 1],
-                                       settings, method, atol, None)
+                sub = _integrate_cvode(problem.ode_problem(), zs[j0] * scale,
+                                       t_eval[j0:i1 + 1], settings, method, atol, None)
                 stats["fallback_samples"] += int(sub.t.size)
                 stats["root_calls"] += sub.stats.get("root_calls", 0)
                 stats["rhs_calls"] += sub.stats.get("rhs_calls", 0)
-                xs[j0:j0 + sub.t.size] = sub.x.T
+                zs[j0:j0 + sub.t.size] = sub.x.T / scale
                 if sub.status != "ok":
                     status, message, event = sub.status, sub.message, sub.event
                     k_done = j0 + sub.t.size
@@ -795,5 +794,17 @@ def _integrate_cvodes(problem: CompiledProblem, x0, t_eval, settings, method, at
                 status, message = "interrupted", "interrupted"
                 break
     stats["rhs_evaluations"] = stats["rhs_calls"] + stats["jacobians"] * n
-    return Integration(t_eval[:k_done].copy(), xs[:k_done].T.copy(), status, message, event,
-                       stats)
+    xs = zs[:k_done].T * scale[:, None]
+    xs[:, 0] = x0  # exactly the initial state, not its scaled round trip
+    return Integration(t_eval[:k_done].copy(), xs, status, message, event, stats)
+
+
+def _inside(x, env, bounds) -> bool | np.ndarray:
+    """Inside the envelope (every margin ≥ 0, False on NaN), per column of ``x``."""
+    from hfvctl.model.envelope import margins
+
+    low = margins(x, *env, bounds)
+    inside = low[0] >= 0.0
+    for m in low[1:]:
+        inside = inside & (m >= 0.0)
+    return inside

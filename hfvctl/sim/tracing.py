@@ -310,14 +310,26 @@ def _no_such(name):
 
 
 def _numeric(v) -> bool:
+    if type(v) is float or type(v) is int:  # the common case, without the isinstance chain
+        return True
     return isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(
         v, (bool, np.bool_))
+
+
+def _floats(tree) -> bool:
+    """``tree`` is a tuple or list of Python floats only (the fast path of the walks below)."""
+    for v in tree:
+        if type(v) is not float:
+            return False
+    return True
 
 
 def _flat(tree, out: list) -> list:
     """The numeric (parameter) elements of ``tree`` in a fixed order (dict keys sorted)."""
     if _numeric(tree):
         out.append(tree)
+    elif isinstance(tree, (tuple, list)) and _floats(tree):
+        out.extend(tree)
     elif isinstance(tree, np.ndarray) and tree.dtype.kind in "iuf":
         out.extend(tree.ravel().tolist())
     elif isinstance(tree, dict):
@@ -505,6 +517,9 @@ def _structure(tree, h) -> None:
             _structure(tree[k], h)
     elif isinstance(tree, (tuple, list)):
         h.update(type(tree).__qualname__.encode())
+        if _floats(tree):  # the same bytes as one placeholder per element
+            h.update(b"<p>" * len(tree))
+            return
         for v in tree:
             _structure(v, h)
     else:
@@ -594,6 +609,9 @@ class TracedSystem:
     """``((source, key), index)`` of each element of ``p``."""
     structural: frozenset = frozenset()
     """Parameter elements traced as constants (a condition, index or size read them)."""
+    signals: object = None
+    """For an interconnection, ``casadi.Function`` ``(t, x, u, p) -> u_int``: the inputs of
+    its blocks, in python-control's order (``ulist`` of ``_compute_static_io``)."""
 
     @property
     def nstates(self) -> int:
@@ -938,6 +956,7 @@ class _Composite:
             dx.extend(part.derivative(t, x[xs[k]], [u_int[i] for i in range(us[k].start,
                                                                           us[k].stop)], p))
         ylist = [output(j) for j in range(n_out_total)] + u_int
+        self.internal = u_int
         y = []
         for r in range(self.output_map.shape[0]):
             acc = 0.0
@@ -985,6 +1004,7 @@ class _Nested(_Part):
         self.reads = _feedthrough(yv, u)
         self.f = ca.Function("f", [t, x, u, p], [ca.vertcat(*dx) if dx else ca.SX(0, 1)])
         self.g = ca.Function("g", [t, x, u, p], [yv])
+        self.s = ca.Function("s", [t, x, u, p], [_vec(comp.internal)])
 
 
 def _vec(items):
@@ -1081,9 +1101,12 @@ def trace(sys: ct.InputOutputSystem, params: dict | None = None,
     if base is not None:
         _STRUCTURAL[base] = structural
         key = _full_key(base, structural, ctx.table)
+    signals = (ca.Function("signals", [t, x, u, ctx.p], [ca.cse(part.s(t, x, u, ctx.p))],
+                           ["t", "x", "u", "p"], ["u_int"])
+               if isinstance(part, _Nested) else None)
     traced = TracedSystem(fn, tuple(sys.state_labels), tuple(sys.input_labels),
                           tuple(sys.output_labels), len(ctx.layout), key, ctx.layout,
-                          structural)
+                          structural, signals)
     if key is not None:
         if len(_TRACED) > 256:  # systems that differ in structure every call pile up
             _TRACED.clear()
@@ -1140,11 +1163,17 @@ _COMPARE_MAPS: dict = {}
 
 
 def _mapped(traced: TracedSystem, n: int):
+    """``(t, x, u, p) -> (dx, y[, u_int])`` over ``n`` points in one CasADi call."""
     key = (id(traced.function), n)
     if key not in _COMPARE_MAPS or _COMPARE_MAPS[key][0] is not traced.function:
         if len(_COMPARE_MAPS) > 64:
             _COMPARE_MAPS.clear()
-        _COMPARE_MAPS[key] = (traced.function, traced.function.map(n))
+        F = traced.function
+        if traced.signals is not None:
+            ca = casadi_module()
+            args = [ca.SX.sym(nm, F.size1_in(i)) for i, nm in enumerate(("t", "x", "u", "p"))]
+            F = ca.Function("compared", args, [*F(*args), traced.signals(*args)])
+        _COMPARE_MAPS[key] = (traced.function, F.map(n))
     return _COMPARE_MAPS[key][1]
 
 
@@ -1152,6 +1181,13 @@ def compare(traced: TracedSystem, sys, points, params: dict | None = None,
             p: np.ndarray | None = None) -> float:
     """Largest difference of the traced ẋ, y from ``sys.dynamics`` / ``sys.output`` over
     ``points`` (``(t, x, u)`` triples), with ``params`` as in python-control.
+
+    For an interconnection the trace also gives its blocks' inputs ``u_int``: each block's
+    own ``_out`` and ``_rhs`` are evaluated once at them, and python-control's connection
+    maps applied to those outputs must give ``u_int`` back. Those are the equations
+    python-control's ``_compute_static_io`` iterates to their one solution (the trace has
+    no algebraic loop), so the check is python-control's evaluation with one pass per
+    point instead of one per feed-through level.
 
     NaN-aware: a non-finite value on one side only is ``inf``, and so is a failing
     evaluation of ``sys`` on floats; the result is never NaN.
@@ -1161,24 +1197,52 @@ def compare(traced: TracedSystem, sys, points, params: dict | None = None,
     points = list(points)
     if not points:
         return 0.0
-    refs = []
-    for t, x, u in points:
-        try:
-            with np.errstate(all="ignore"):
-                refs.append(_own_evaluation(sys, t, np.asarray(x, dtype=float),
-                                            np.asarray(u, dtype=float), params))
-        except Exception:  # noqa: BLE001 - the system itself fails on floats there
-            return math.inf
     n = len(points)
     ts = np.array([float(t) for t, _, _ in points])
     xs = np.column_stack([np.asarray(x, dtype=float).ravel() for _, x, _ in points]) \
         if traced.nstates else np.zeros((0, n))
     us = np.column_stack([np.asarray(u, dtype=float).ravel() for _, _, u in points]) \
         if len(traced.input_labels) else np.zeros((0, n))
-    D, Y = _mapped(traced, n)(ts.reshape(1, -1), xs, us, np.tile(p.reshape(-1, 1), (1, n)))
-    worst = max(_difference(D.full(), np.column_stack([r[0] for r in refs])),
-                _difference(Y.full(), np.column_stack([r[1] for r in refs])))
+    res = _mapped(traced, n)(ts.reshape(1, -1), xs, us, np.tile(p.reshape(-1, 1), (1, n)))
+    D, Y = res[0].full(), res[1].full()
+    one_pass = traced.signals is not None and isinstance(sys, ct.InterconnectedSystem)
+    refs = []
+    with np.errstate(all="ignore"):
+        try:
+            if one_pass:
+                S = res[2].full()
+                sys._update_params(params)
+                for k, (t, _, _) in enumerate(points):
+                    refs.append(_one_pass(sys, t, xs[:, k], us[:, k], S[:, k]))
+            else:
+                for t, x, u in points:
+                    refs.append(_own_evaluation(sys, t, np.asarray(x, dtype=float),
+                                                np.asarray(u, dtype=float), params))
+        except Exception:  # noqa: BLE001 - the system itself fails on floats there
+            return math.inf
+    worst = max(_difference(D, np.column_stack([r[0] for r in refs])),
+                _difference(Y, np.column_stack([r[1] for r in refs])))
+    if one_pass:
+        worst = max(worst, _difference(S, np.column_stack([r[2] for r in refs])))
     return worst if math.isfinite(worst) else math.inf
+
+
+def _one_pass(sys, t, x, u, u_int):
+    """python-control's dynamics and output of an interconnection (params already set) with
+    its blocks' inputs ``u_int``, and the inputs its connection maps make of their outputs."""
+    noutputs = sys.connect_map.shape[1]
+    ylist = np.empty(noutputs + u_int.size)
+    dx = np.zeros(sys.nstates)
+    ix = iu = iy = 0
+    for sub in sys.syslist:
+        xs_, us_ = x[ix:ix + sub.nstates], u_int[iu:iu + sub.ninputs]
+        ylist[iy:iy + sub.noutputs] = np.asarray(sub._out(t, xs_, us_), dtype=float).ravel()
+        if sub.nstates:
+            dx[ix:ix + sub.nstates] = sub._rhs(t, xs_, us_)
+        ix, iu, iy = ix + sub.nstates, iu + sub.ninputs, iy + sub.noutputs
+    ylist[noutputs:] = u_int
+    back = sys.connect_map @ ylist[:noutputs] + sys.input_map @ u
+    return dx, np.asarray(sys.output_map @ ylist, dtype=float), back
 
 
 def _own_evaluation(sys, t, x, u, params):
