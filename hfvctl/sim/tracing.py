@@ -494,14 +494,23 @@ def _global_names(code: types.CodeType) -> set:
     return names
 
 
+_CODE_DIGESTS: dict = {}
+
+
 def _code(code: types.CodeType, h) -> None:
-    h.update(code.co_code)
-    h.update(repr(code.co_names).encode())
-    for c in code.co_consts:
-        if isinstance(c, types.CodeType):
-            _code(c, h)
-        else:
-            h.update(repr(c).encode())
+    digest = _CODE_DIGESTS.get(code)
+    if digest is None:  # code objects are immutable: one digest each
+        part = hashlib.sha256(code.co_code)
+        part.update(repr(code.co_names).encode())
+        for c in code.co_consts:
+            if isinstance(c, types.CodeType):
+                _code(c, part)
+            else:
+                part.update(repr(c).encode())
+        digest = _CODE_DIGESTS[code] = part.digest()
+        if len(_CODE_DIGESTS) > 4096:
+            _CODE_DIGESTS.clear()
+    h.update(digest)
 
 
 def _structure(tree, h) -> None:
@@ -550,13 +559,21 @@ def _system_fingerprint(sys, h, seen, depth=0) -> None:
 
 def _base_key(sys, call) -> str | None:
     h = hashlib.sha256()
+    # python-control hands every block each key of the call and of the interconnections
+    # above it: the same value's structure is hashed once per key, not once per block
+    digests: dict = {}
     try:
         _system_fingerprint(sys, h, set())
         for _, path, values, sources in _leaf_params(sys, call):
             h.update(repr(path).encode())
             for k in sorted(values, key=str):
                 h.update(repr((k, sources[k])).encode())
-                _structure(values[k], h)
+                slot = (sources[k], k)
+                if slot not in digests:
+                    part = hashlib.sha256()
+                    _structure(values[k], part)
+                    digests[slot] = part.digest()
+                h.update(digests[slot])
     except _NoKey:
         return None
     return h.hexdigest()
