@@ -27,8 +27,10 @@ rms e_h 0.398 ft against `robust`'s 0.635), belongs to a candidate whose nominal
 24 at L = 10 %, 22 of 24 at L = 20 %. Rounded, it is the default design
 (``DEFAULT_DESIGN``). Every candidate that flew all 24 at L = 20 % has rms e_h ≥ 0.75 ft,
 worse than `robust`: with this law, rejecting the noise (a faster altitude chain) and
-surviving the largest model errors (a gentle reaction to a start on a vehicle whose trim
-elevator is ~1.3 rad from the design model's) pull the gains apart. The candidate with
+surviving the largest model errors (a gentle reaction to the start on a vehicle whose
+trim is not the design model's: α* 0.1–0.9° and δe* 0.6–2.4° off on the two lost) pull
+the gains apart (``analysis/observer_l20_diagnosis.py``: the stage gains, k_γ above all,
+not the observers). The candidate with
 the least rms among those that lose at most one flight (0.385 ft, disk margins 0.82 at
 δe and 0.84 at Φ, k_Q = 54.6) was measured too (``analysis/observer_acceptance.py`` with
 it as the default): δe jumps in 48 and 42 of the 200 SPEC 9 runs of seeds 4 and 5, and

@@ -1,0 +1,117 @@
+"""Why the observer-based AATC loses vehicles at L = 20 % without disturbances (issue 26).
+
+`analysis/observer_acceptance.py` found 182 and 174 of 200 finishing on seeds 4 and 5
+(`robust`: 200 and 199), every loss a divergence within the first 7 s. This script
+takes the same vehicles (hysteresis, design model nominal, no disturbance), finds the
+ones the default design loses within ``--t-final`` (30 s: all its losses are start-up
+transients), and flies each again with one change at a time:
+
+* the three observers switched off (ω_V = ω_γ = ω_Q = 0.01 rad/s), the design's stage
+  gains kept;
+* `robust`'s stage gains (k_h 0.5, k_γ 15, k_θ 3, k_Q 25, k_i,h 0.2, k_i,γ 10) with the
+  default observers;
+* one stage gain at a time back to `robust`'s value.
+
+It also records, for every vehicle, how far its trim is from the design model's (α*,
+δe*, Φ*), for the lost vehicles and the others.
+
+    python analysis/observer_l20_diagnosis.py        # ≈ 2 min on one core
+
+Writes ``analysis/results/observer_l20_diagnosis.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import platform
+import statistics
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+OUT = ROOT / "analysis" / "results" / "observer_l20_diagnosis.json"
+SEEDS = (4, 5)
+#: `robust`'s stage gains, in the observer factory's keyword names.
+ROBUST_GAINS = {"k_h": 0.5, "k_gamma": 15.0, "k_theta": 3.0, "k_Q": 25.0, "ki_h": 0.2,
+                "ki_gamma": 10.0}
+
+
+def _trim_offsets(params) -> dict:
+    from hfvctl.model.trim import NoTrimError, trim_cruise
+
+    design = trim_cruise(7700.0, 85000.0)
+    try:
+        true = trim_cruise(7700.0, 85000.0, params)
+    except NoTrimError:
+        return {}
+    return {"alpha_deg": math.degrees(true.alpha - design.alpha),
+            "delta_e_deg": math.degrees(true.inputs[1] - design.inputs[1]),
+            "Phi": float(true.inputs[0] - design.inputs[0])}
+
+
+def main(argv=None) -> int:
+    from hfvctl._io import atomic_write_text
+    from hfvctl.blocks.observer import DEFAULT_DESIGN
+    from hfvctl.sim.scenarios import run
+    from hfvctl.studies.campaign import CampaignSpec
+
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--n", type=int, default=200)
+    ap.add_argument("--t-final", type=float, default=30.0)
+    a = ap.parse_args(argv)
+    variants = {"observers_off": {**DEFAULT_DESIGN, "omega_V": 0.01, "omega_gamma": 0.01,
+                                  "omega_Q": 0.01},
+                "robust_stage_gains": {**DEFAULT_DESIGN, **ROBUST_GAINS},
+                **{f"robust_{g}": {**DEFAULT_DESIGN, g: v} for g, v in ROBUST_GAINS.items()}}
+    t0 = time.perf_counter()
+    out = {"command": "python analysis/observer_l20_diagnosis.py " + " ".join(argv or sys.argv[1:]),
+           "date": time.strftime("%Y-%m-%d"),
+           "machine": f"{platform.machine()} {os.cpu_count()} cores", "seeds": list(SEEDS),
+           "n": a.n, "t_final": a.t_final, "default_design": DEFAULT_DESIGN,
+           "robust_gains": ROBUST_GAINS, "by_seed": {}}
+    for seed in SEEDS:
+        spec = CampaignSpec(n=a.n, seed=seed, cases=("hysteresis",), controllers=("observer",),
+                            preset="robust", dispersion="0.2", t_final=a.t_final)
+        lost, flown = [], []
+        for i in range(a.n):
+            sc = spec.scenario(i, "hysteresis", "observer")
+            r = run(sc)
+            if r.status == "no_trim":
+                continue
+            entry = {"run": i, "offsets": _trim_offsets(sc.params)}
+            if r.ok:
+                flown.append(entry)
+                continue
+            L = list(r.output_labels)
+            entry.update(status=r.status, at=r.diverged_at,
+                         max_abs_delta_e_deg=math.degrees(
+                             float(max(abs(r.outputs[L.index("delta_e")])))))
+            entry["rescued_by"] = [name for name, kw in variants.items()
+                                   if run(sc.replace(controller_kwargs=kw)).ok]
+            lost.append(entry)
+        rescued = {name: sum(name in e["rescued_by"] for e in lost) for name in variants}
+
+        def offsets(rows, key):
+            vals = [abs(e["offsets"][key]) for e in rows if e["offsets"]]
+            return {"median": statistics.median(vals), "max": max(vals)} if vals else None
+
+        out["by_seed"][str(seed)] = {
+            "lost": len(lost), "flown": len(flown), "rescued_by": rescued,
+            "lost_at_s": [e["at"] for e in lost],
+            "abs_trim_offsets": {k: {"lost": offsets(lost, k), "flown": offsets(flown, k)}
+                                 for k in ("alpha_deg", "delta_e_deg", "Phi")},
+            "lost_runs": lost}
+        print(seed, json.dumps({k: v for k, v in out["by_seed"][str(seed)].items()
+                                if k != "lost_runs"}), flush=True)
+    out["wall_time_s"] = time.perf_counter() - t0
+    atomic_write_text(OUT, json.dumps(out, indent=1) + "\n")
+    print(OUT)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
