@@ -10,12 +10,16 @@ transients), and flies each again with one change at a time:
   gains kept;
 * `robust`'s stage gains (k_h 0.5, k_γ 15, k_θ 3, k_Q 25, k_i,h 0.2, k_i,γ 10) with the
   default observers;
-* one stage gain at a time back to `robust`'s value.
+* one stage gain at a time back to `robust`'s value;
+* a soft start: `robust`'s stage gains for the first ``--soft-start`` seconds (20 s), then
+  the default design from that state on (``hfvctl.input_output_response`` on the same
+  loop) to ``--soft-horizon`` (120 s): is the loss the start-up transient, or do the
+  default gains not hold that vehicle at all?
 
 It also records, for every vehicle, how far its trim is from the design model's (α*,
 δe*, Φ*), for the lost vehicles and the others.
 
-    python analysis/observer_l20_diagnosis.py        # ≈ 2 min on one core
+    python analysis/observer_l20_diagnosis.py        # ≈ 3 min on one core
 
 Writes ``analysis/results/observer_l20_diagnosis.json``.
 """
@@ -53,6 +57,36 @@ def _trim_offsets(params) -> dict:
             "Phi": float(true.inputs[0] - design.inputs[0])}
 
 
+def _soft_start(sc, default: dict, robust: dict, switch: float, horizon: float) -> bool:
+    """Whether the vehicle of ``sc`` flies to ``horizon`` with ``robust``'s stage gains up
+    to ``switch`` and the default design after (|α| < 20°, finite, the solver through)."""
+    import warnings
+
+    import numpy as np
+
+    import hfvctl
+    from hfvctl.sim.scenarios import run
+
+    first = run(sc.replace(controller_kwargs=robust, t_final=switch))
+    if not first.ok:
+        return False
+    loop = sc.replace(controller_kwargs=default).closed_loop().build()
+    if list(loop.state_labels) != list(first.state_labels):
+        raise ValueError("the two designs' loops have different states")
+    T, U = sc.input_grid()
+    t = np.arange(switch, horizon + 1e-9, 0.05)
+    inputs = np.vstack([np.interp(t, np.asarray(T, float), u) for u in np.atleast_2d(U)])
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        try:
+            resp = hfvctl.input_output_response(loop, t, inputs, first.states[:, -1])
+        except RuntimeError:  # the solver gave up: the vehicle diverged
+            return False
+    alpha = resp.outputs[list(resp.output_labels).index("alpha")]
+    return bool(resp.time[-1] >= horizon - 1e-6 and np.all(np.isfinite(alpha))
+                and np.max(np.abs(alpha)) < math.radians(20.0))
+
+
 def main(argv=None) -> int:
     from hfvctl._io import atomic_write_text
     from hfvctl.blocks.observer import DEFAULT_DESIGN
@@ -62,6 +96,8 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--n", type=int, default=200)
     ap.add_argument("--t-final", type=float, default=30.0)
+    ap.add_argument("--soft-start", type=float, default=20.0)
+    ap.add_argument("--soft-horizon", type=float, default=120.0)
     a = ap.parse_args(argv)
     variants = {"observers_off": {**DEFAULT_DESIGN, "omega_V": 0.01, "omega_gamma": 0.01,
                                   "omega_Q": 0.01},
@@ -71,7 +107,8 @@ def main(argv=None) -> int:
     out = {"command": "python analysis/observer_l20_diagnosis.py " + " ".join(argv or sys.argv[1:]),
            "date": time.strftime("%Y-%m-%d"),
            "machine": f"{platform.machine()} {os.cpu_count()} cores", "seeds": list(SEEDS),
-           "n": a.n, "t_final": a.t_final, "default_design": DEFAULT_DESIGN,
+           "n": a.n, "t_final": a.t_final, "soft_start_s": a.soft_start,
+           "soft_horizon_s": a.soft_horizon, "default_design": DEFAULT_DESIGN,
            "robust_gains": ROBUST_GAINS, "by_seed": {}}
     for seed in SEEDS:
         spec = CampaignSpec(n=a.n, seed=seed, cases=("hysteresis",), controllers=("observer",),
@@ -92,8 +129,12 @@ def main(argv=None) -> int:
                              float(max(abs(r.outputs[L.index("delta_e")])))))
             entry["rescued_by"] = [name for name, kw in variants.items()
                                    if run(sc.replace(controller_kwargs=kw)).ok]
+            if _soft_start(sc, DEFAULT_DESIGN, variants["robust_stage_gains"], a.soft_start,
+                           a.soft_horizon):
+                entry["rescued_by"].append("soft_start")
             lost.append(entry)
-        rescued = {name: sum(name in e["rescued_by"] for e in lost) for name in variants}
+        rescued = {name: sum(name in e["rescued_by"] for e in lost)
+                   for name in [*variants, "soft_start"]}
 
         def offsets(rows, key):
             vals = [abs(e["offsets"][key]) for e in rows if e["offsets"]]
