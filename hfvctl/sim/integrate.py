@@ -795,7 +795,8 @@ def _integrate_cvodes(problem: CompiledProblem, x0, t_eval, settings, method, at
                 break
     stats["rhs_evaluations"] = stats["rhs_calls"] + stats["jacobians"] * n
     xs = zs[:k_done].T * scale[:, None]
-    xs[:, 0] = x0  # exactly the initial state, not its scaled round trip
+    if k_done:
+        xs[:, 0] = x0  # exactly the initial state, not its scaled round trip
     return Integration(t_eval[:k_done].copy(), xs, status, message, event, stats)
 
 
