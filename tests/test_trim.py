@@ -380,3 +380,18 @@ def test_elevator_to_altitude_zero_is_non_minimum_phase(cruise, lin, oracle_rhs)
     assert zm.size == ref2.size
     for zr in ref2:
         assert np.min(np.abs(zm - zr)) <= 1e-4 * max(abs(zr), 0.01), zr
+
+
+def test_a_trim_is_computed_once_per_vehicle_and_cannot_be_changed_by_its_users():
+    """trim_cruise is memoised on (V, h, γ, params): an equal parameter set gives the same
+    result object, another vehicle another one, and the arrays every caller shares are
+    read-only, so no caller can change what the next one gets."""
+    a = trim_cruise(7700.0, 85000.0, HFVParams())
+    b = trim_cruise(7700.0, 85000.0, HFVParams())      # equal, not the same object
+    assert a is b
+    other = trim_cruise(7700.0, 85000.0, HFVParams().replace(m=HFVParams().m * 1.05))
+    assert other is not a and not np.array_equal(other.inputs, a.inputs)
+    for arr in (a.states, a.inputs):
+        with pytest.raises(ValueError, match="read-only"):
+            arr[0] = 0.0
+    np.testing.assert_allclose(a.states[0], 7700.0)
