@@ -281,6 +281,27 @@ def test_an_inner_signal_traced_to_another_value_is_caught_where_dx_and_y_agree(
     assert compare(traced, sys, points) > 0.5     # z: 2.0 traced, 1.0 on floats
 
 
+def test_an_interconnection_that_evaluates_itself_otherwise_is_not_traced_silently():
+    """A subclass of python-control's interconnection with its own _out (the method
+    control.input_output_response calls): the trace reads the connection maps, not that
+    override, so the checks must catch it and the run give python-control's answer."""
+
+    class Shifted(ct.InterconnectedSystem):
+        def _out(self, t, x, u):
+            return super()._out(t, x, u) + 1.0
+
+    sys = _feedthrough_chain()
+    sys.__class__ = Shifted
+    T = np.linspace(0, 3, 31)
+    resp, msgs = _ours(sys, T, 0.3, 0.1)
+    assert len(msgs) == 1 and "chain" in msgs[0]
+    ref = ct.input_output_response(sys, T, 0.3, 0.1, solve_ivp_kwargs=dict(TIGHT))
+    np.testing.assert_array_equal(resp.outputs, ref.outputs)
+    assert resp.solver_stats["engine"] == "python-control"
+    assert np.all(ref.outputs[0] > ct.input_output_response(_feedthrough_chain(), T, 0.3,
+                                                            0.1).outputs[0] + 0.99)
+
+
 def _type_branch(threshold):
     """A block that computes another function on symbols than on floats, beyond threshold."""
     def upd(t, x, u, p):

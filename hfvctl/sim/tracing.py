@@ -1222,7 +1222,7 @@ def compare(traced: TracedSystem, sys, points, params: dict | None = None,
         if len(traced.input_labels) else np.zeros((0, n))
     res = _mapped(traced, n)(ts.reshape(1, -1), xs, us, np.tile(p.reshape(-1, 1), (1, n)))
     D, Y = res[0].full(), res[1].full()
-    one_pass = traced.signals is not None and isinstance(sys, ct.InterconnectedSystem)
+    one_pass = traced.signals is not None and _plain_interconnection(sys)
     refs = []
     with np.errstate(all="ignore"):
         try:
@@ -1262,10 +1262,18 @@ def _one_pass(sys, t, x, u, u_int):
     return dx, np.asarray(sys.output_map @ ylist, dtype=float), back
 
 
+def _plain_interconnection(sys) -> bool:
+    """An interconnection evaluated by python-control's own ``_rhs`` / ``_out`` (not a
+    subclass of one that evaluates itself otherwise)."""
+    return (isinstance(sys, ct.InterconnectedSystem)
+            and type(sys)._rhs is ct.InterconnectedSystem._rhs
+            and type(sys)._out is ct.InterconnectedSystem._out)
+
+
 def _own_evaluation(sys, t, x, u, params):
     """``sys.dynamics`` and ``sys.output`` at one point, python-control's own code: for an
     interconnection its ``_rhs`` and ``_out`` steps with the static signals found once."""
-    if not isinstance(sys, ct.InterconnectedSystem):
+    if not _plain_interconnection(sys):
         return (np.asarray(sys.dynamics(t, x, u, params), dtype=float),
                 np.asarray(sys.output(t, x, u, params), dtype=float))
     sys._update_params(params)
