@@ -181,3 +181,43 @@ def test_the_lumped_channels_are_structure_and_each_choice_runs_python_controls_
         # off by the whole error (e_h(30) is +0.0076 ft with γ lumped, −0.0048 without)
         peak = float(np.max(np.abs(ref["e_h"])))
         np.testing.assert_allclose(fast["e_h"], ref["e_h"], rtol=0, atol=1e-5 * peak)
+
+
+def test_a_preset_given_is_the_base_of_its_back_stepping_part():
+    """A loop's preset reaches the observer (it was ignored): the same numbers as the
+    keyword argument, which wins over it; the default 'tuned' every law starts from leaves
+    the observer on its own default, robust, and 'tuned' is asked for by keyword."""
+    def outputs(**kw):
+        return run(Scenario(case="hysteresis", controller="observer", t_final=10.0,
+                            **kw)).outputs
+
+    default = outputs()
+    np.testing.assert_array_equal(outputs(preset="robust"), default)
+    np.testing.assert_array_equal(outputs(preset="tuned"), default)
+    paper = outputs(preset="paper")
+    np.testing.assert_array_equal(paper, outputs(controller_kwargs={"preset": "paper"}))
+    assert not np.allclose(paper[:, -1], default[:, -1])
+    np.testing.assert_array_equal(
+        outputs(preset="paper", controller_kwargs={"preset": "robust"}), default)
+    assert not np.allclose(outputs(controller_kwargs={"preset": "tuned"})[:, -1],
+                           default[:, -1])
+
+
+def test_simulate_with_preset_tuned_means_tuned_and_its_scenario_file_reruns(tmp_path):
+    """On the command line '--preset tuned' is asked for, not the default: the run is the
+    observer on tuned, and the scenario file it writes says so and reruns it."""
+    import json
+
+    from hfvctl.cli.main import main
+    from hfvctl.sim.scenario_file import load_scenario
+
+    out = tmp_path / "run"
+    assert main(["simulate", "--controller", "observer", "--preset", "tuned", "--t-final",
+                 "5", "--out", str(out), "--no-figures"]) == 0
+    direct = run(Scenario(controller="observer", t_final=5.0,
+                          controller_kwargs={"preset": "tuned"}))
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["e_h"]["final"] == pytest.approx(float(direct["e_h"][-1]), rel=1e-12)
+    again = load_scenario(out / "scenario.toml")
+    assert again.controller_kwargs == {"preset": "tuned"}
+    np.testing.assert_array_equal(run(again).outputs, direct.outputs)

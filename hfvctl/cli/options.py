@@ -309,7 +309,9 @@ BACKEND_NAMES = ("compiled", "interconnect")
 
 def preset_help() -> str:
     return (f"a preset name ({', '.join(PRESET_NAMES)}) or a preset file FILE.toml "
-            "('hfvctl preset NAME > FILE.toml' writes one to start from)")
+            "('hfvctl preset NAME > FILE.toml' writes one to start from); for the "
+            "observer law the base of its back-stepping part (its own default robust "
+            "under the default tuned: --controller-kwarg preset=tuned for tuned)")
 
 
 def flight_condition(sp) -> None:

@@ -52,6 +52,12 @@ _SIGNALS = ("Phi", "delta_e")
 #: Built-in controllers that are factories taking keyword arguments (their design), by the
 #: factory they name: they run, tune and record as a factory of your own does.
 FACTORY_CONTROLLERS = {"observer": "hfvctl.blocks.observer:observer_controller"}
+#: Built-in factories whose back-stepping part takes a preset (keyword ``preset``): a
+#: loop's ``preset`` other than :data:`DEFAULT_PRESET` reaches them, unless their keyword
+#: arguments give one.
+OWN_PRESET_CONTROLLERS = ("observer",)
+#: The preset of a loop that names none.
+DEFAULT_PRESET = "tuned"
 #: Controllers hfvctl provides: the paper's law, its comparator, an LQR baseline and the
 #: observer-based AATC.
 BUILTIN_CONTROLLERS = CONTROLLERS + ("lqr",) + tuple(FACTORY_CONTROLLERS)
@@ -199,7 +205,10 @@ class ClosedLoopSpec:
     preset : str or ControllerParams
         A name in :data:`~hfvctl.blocks.controllers.PRESETS` or a design used as a
         preset (CATC: :func:`~hfvctl.blocks.controllers.catc` of it); ignored if
-        ``design`` is given.
+        ``design`` is given. For ``observer``, the base of its back-stepping part
+        unless ``controller_kwargs`` names one; the default ``tuned`` leaves it on its
+        own default (``robust``): ``controller_kwargs={"preset": "tuned"}`` for tuned.
+        ``lqr`` and blocks of your own do not read it.
     params : HFVParams
         The vehicle (truth): the parameters the plant integrates and trims at.
     design : ControllerParams, optional
@@ -233,7 +242,7 @@ class ClosedLoopSpec:
 
     controller: str = "aatc"
     actuators: str = "ideal"
-    preset: str | ControllerParams = "tuned"
+    preset: str | ControllerParams = DEFAULT_PRESET
     params: HFVParams = field(default_factory=HFVParams)
     design: ControllerParams | None = None
     V0: float = 7700.0
@@ -321,10 +330,15 @@ class ClosedLoopSpec:
             sys = lqr_controller(_lqr_design(self.controller_model, self.V0, self.h0,
                                              self.design_trim))
         else:
+            kwargs = self.controller_kwargs
+            if (c in OWN_PRESET_CONTROLLERS and not (kwargs and "preset" in kwargs)
+                    and not (isinstance(self.preset, str) and self.preset == DEFAULT_PRESET)):
+                # the observer's back-stepping part: a preset given is its base (its own
+                # default, robust, stays under the default 'tuned' every law starts from)
+                kwargs = {**(kwargs or {}), "preset": self.preset}
             sys = resolve_block(FACTORY_CONTROLLERS.get(c, c),
                                 (self.controller_model, self.design_trim), "controller",
-                                CONTROLLER_SIGNALS, REQUIRED_CONTROLLER_OUTPUTS,
-                                self.controller_kwargs)
+                                CONTROLLER_SIGNALS, REQUIRED_CONTROLLER_OUTPUTS, kwargs)
         # the loop computes e_V, e_h itself; a block's own ones are kept as controller_e_*
         renamed = [f"controller_{n}" if n in ("e_V", "e_h") else n for n in sys.output_labels]
         sys = sys.copy("controller")

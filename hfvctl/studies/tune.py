@@ -572,7 +572,8 @@ class TuneSpec(KeyedStudy):
         n = self.budget * self.n_models if n is None else n
         design = self.base if design is None else design
         if isinstance(design, FactoryDesign):
-            controller, preset = design.controller, self.base_preset
+            # as given: the default name leaves the observer on its own base preset
+            controller, preset = design.controller, self.preset
             kwargs = {controller: design.kwargs} if design.kwargs else None
         else:
             controller = "aatc" if self.is_factory else self.controller

@@ -74,6 +74,7 @@ def _scenario(args):
     """The run: a ``--scenario`` file (or the defaults), then every flag given on top."""
     import dataclasses
 
+    from hfvctl.loop.closedloop import DEFAULT_PRESET, OWN_PRESET_CONTROLLERS
     from hfvctl.sim.scenarios import Scenario
 
     if args.scenario:
@@ -104,6 +105,12 @@ def _scenario(args):
     if args.controller_kwarg:
         changes["controller_kwargs"] = _controller_kwargs(args, base.controller_kwargs)
     scenario = dataclasses.replace(base, **changes)
+    kwargs = scenario.controller_kwargs or {}
+    if (args.preset == DEFAULT_PRESET and scenario.controller in OWN_PRESET_CONTROLLERS
+            and "preset" not in kwargs):
+        # '--preset tuned' given: meant, not the default that leaves the law on its own
+        scenario = dataclasses.replace(scenario,
+                                       controller_kwargs={**kwargs, "preset": DEFAULT_PRESET})
     if args.scenario:
         _refuse_code_from_file(scenario, args)
     return scenario
