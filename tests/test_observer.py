@@ -221,3 +221,17 @@ def test_simulate_with_preset_tuned_means_tuned_and_its_scenario_file_reruns(tmp
     again = load_scenario(out / "scenario.toml")
     assert again.controller_kwargs == {"preset": "tuned"}
     np.testing.assert_array_equal(run(again).outputs, direct.outputs)
+
+
+@pytest.mark.parametrize("controller", ["lqr", "userblocks.blocks:aatc_gains"])
+def test_simulate_refuses_a_preset_its_law_does_not_read(controller, tmp_path):
+    """lqr designs itself, a block of your own takes keyword arguments: '--preset' given
+    with them is one line and exit status 2, not a preset silently ignored."""
+    from clirun import run_cli
+
+    res = run_cli(["simulate", "--controller", controller, "--preset", "paper",
+                   "--t-final", "1", "--no-figures", "--out", tmp_path / "x"])
+    assert res.returncode == 2 and res.stdout == ""
+    line, = res.stderr.strip().splitlines()
+    assert "--preset is not read by --controller" in line and controller in line
+    assert not (tmp_path / "x").exists()

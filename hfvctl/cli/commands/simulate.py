@@ -74,7 +74,11 @@ def _scenario(args):
     """The run: a ``--scenario`` file (or the defaults), then every flag given on top."""
     import dataclasses
 
-    from hfvctl.loop.closedloop import DEFAULT_PRESET, OWN_PRESET_CONTROLLERS
+    from hfvctl.loop.closedloop import (
+        DEFAULT_PRESET,
+        OWN_PRESET_CONTROLLERS,
+        is_custom_controller,
+    )
     from hfvctl.sim.scenarios import Scenario
 
     if args.scenario:
@@ -106,6 +110,11 @@ def _scenario(args):
         changes["controller_kwargs"] = _controller_kwargs(args, base.controller_kwargs)
     scenario = dataclasses.replace(base, **changes)
     kwargs = scenario.controller_kwargs or {}
+    if (args.preset is not None and is_custom_controller(scenario.controller)
+            and scenario.controller not in OWN_PRESET_CONTROLLERS):
+        raise ValueError(f"--preset is not read by --controller {scenario.controller}: "
+                         "lqr designs itself on the design model, a block of your own takes "
+                         "its design as --controller-kwarg NAME=VALUE")
     if (args.preset == DEFAULT_PRESET and scenario.controller in OWN_PRESET_CONTROLLERS
             and "preset" not in kwargs):
         # '--preset tuned' given: meant, not the default that leaves the law on its own
