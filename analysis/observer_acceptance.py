@@ -12,7 +12,7 @@ vehicles; seeds 0-3 were used by the tunes and the seed replication):
   at SPEC 9's magnitudes, L = 10 %, seed 4: how many runs converge (|e_V(200)| ≤ 1e-4
   ft/s and |e_h(200)| ≤ 1e-3 ft).
 
-    python analysis/observer_acceptance.py --workers 2     # ≈ 25 min on 2 cores
+    python analysis/observer_acceptance.py --workers 2     # ≈ 7 min on 2 cores
 
 Writes ``analysis/results/observer_acceptance.json``; the campaign stores go to
 ``--store`` (default a temporary directory) and resume when rerun.
