@@ -18,7 +18,7 @@ same seed with the hysteresis actuators and the design model nominal (the start 
 vehicle the design model misses, which the linearisations cannot see: gains that pass
 both linear checks diverged there within 1 s).
 
-    python analysis/observer_design.py --budget 400 --workers 2   # ≈ 40 min
+    python analysis/observer_design.py --budget 400 --workers 2   # ≈ 22 min
     python analysis/observer_design.py --post-check-only          # ≈ 1 min
 
 What it found (``observer_design.json``, 408 candidates): the least cost, 0.407 (linear
@@ -34,7 +34,8 @@ not the observers). The candidate with
 the least rms among those that lose at most one flight (0.385 ft, disk margins 0.82 at
 δe and 0.84 at Φ, k_Q = 54.6) was measured too (``analysis/observer_acceptance.py`` with
 it as the default): δe jumps in 48 and 42 of the 200 SPEC 9 runs of seeds 4 and 5, and
-the same losses at L = 20 % (182, 178 of 200); the default's k_Q = 22.2 has none. The
+about as many losses at L = 20 % (182 and 178 of 200 finished; the default 182 and
+174); the default's k_Q = 22.2 has none. The
 observer on `robust`'s own gains loses vehicle 16 too.
 """
 

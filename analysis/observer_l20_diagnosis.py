@@ -19,7 +19,7 @@ transients), and flies each again with one change at a time:
 It also records, for every vehicle, how far its trim is from the design model's (α*,
 δe*, Φ*), for the lost vehicles and the others.
 
-    python analysis/observer_l20_diagnosis.py        # ≈ 3 min on one core
+    python analysis/observer_l20_diagnosis.py        # ≈ 4 min on one core
 
 Writes ``analysis/results/observer_l20_diagnosis.json``.
 """
