@@ -30,12 +30,13 @@ channel lumped, ω = 2, 0.334, 8 rad/s and the h, γ, θ, Q stage gains re-tuned
 the linearised loop (cruise trim, 0.03 s servos) to the least rms altitude error under
 SPEC 9's d_γ and d_Q spectra (0.40 ft against `robust`'s 0.63) with disk margins ≈ 0.6 at
 δe and at Φ; k_i,h = 1 (held there in the search) and the other settings `robust`'s.
-Why the gains move with the observer: the γ compensation reaches the flight path only through the θ and Q stages, and `robust`'s
-altitude chain peaks at 1–3 rad/s (|e_h/d_γ| above the open loop's V/ω² there), exactly
-where the noise is; an observer on `robust`'s gains alone gains nothing (0.644 ft
-linear against 0.635; on the nonlinear vehicle no bandwidth beats `robust`). The price: it
-flies every training vehicle at L = 10 % but not the largest model errors at L = 20 %
-(2 of 24), where `robust` does (the results page on the disturbance limit).
+Why the gains move with the observer: the γ compensation reaches the flight path only
+through the θ and Q stages, and `robust`'s altitude chain peaks at 1–3 rad/s (|e_h/d_γ|
+above the open loop's V/ω² there), exactly where the noise is; an observer on `robust`'s
+gains alone gains nothing (0.644 ft linear against 0.635; on the nonlinear vehicle no
+bandwidth beats `robust`). The price: it flies every training vehicle at L = 10 % but
+not the largest model errors at L = 20 % (2 of 24), where `robust` does (the results
+page on the disturbance limit).
 
 Measured signals: V, h, γ, θ, Q (those every built-in law reads); the gyro is taken not
 to see the bending (ψ1 = ψ2 = 0 in the design model: the bending does not enter the
