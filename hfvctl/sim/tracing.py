@@ -920,7 +920,8 @@ class _Composite:
         self.output_map = np.asarray(sys.output_map, dtype=float)
 
     def evaluate(self, t, x, u, p):
-        """(dx, y) as lists of SX scalars, given lists x, u and the parameter vector p."""
+        """(dx, y, u_int) as lists of SX scalars, given lists x, u and the parameter vector
+        p; u_int are the blocks' inputs (python-control's ``ulist``)."""
         ca = casadi_module()
         n_in_total, n_out_total = self.connect.shape
         xs, us, ys = [], [], []
@@ -973,14 +974,13 @@ class _Composite:
             dx.extend(part.derivative(t, x[xs[k]], [u_int[i] for i in range(us[k].start,
                                                                           us[k].stop)], p))
         ylist = [output(j) for j in range(n_out_total)] + u_int
-        self.internal = u_int
         y = []
         for r in range(self.output_map.shape[0]):
             acc = 0.0
             for c in np.flatnonzero(self.output_map[r]):
                 acc = acc + self.output_map[r, c] * ylist[c]
             y.append(ca.SX(acc))
-        return dx, y
+        return dx, y, u_int
 
 
 class _Part:
@@ -1015,13 +1015,13 @@ class _Nested(_Part):
         t = ca.SX.sym("t")
         x = ca.SX.sym("x", s.nstates)
         u = ca.SX.sym("u", s.ninputs)
-        dx, y = comp.evaluate(t, [x[i] for i in range(s.nstates)],
-                              [u[i] for i in range(s.ninputs)], p)
+        dx, y, u_int = comp.evaluate(t, [x[i] for i in range(s.nstates)],
+                                     [u[i] for i in range(s.ninputs)], p)
         yv = ca.vertcat(*y) if y else ca.SX(0, 1)
         self.reads = _feedthrough(yv, u)
         self.f = ca.Function("f", [t, x, u, p], [ca.vertcat(*dx) if dx else ca.SX(0, 1)])
         self.g = ca.Function("g", [t, x, u, p], [yv])
-        self.s = ca.Function("s", [t, x, u, p], [_vec(comp.internal)])
+        self.s = ca.Function("s", [t, x, u, p], [_vec(u_int)])
 
 
 def _vec(items):
