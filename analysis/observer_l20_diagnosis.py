@@ -1,9 +1,10 @@
-"""Why the observer-based AATC loses vehicles at L = 20 % without disturbances (issue 26).
+"""Why the observer-based AATC's first design lost vehicles at L = 20 % without disturbances
+(issue 26).
 
-`analysis/observer_acceptance.py` found 182 and 174 of 200 finishing on seeds 4 and 5
+`analysis/observer_acceptance.py` found it finishing 182 and 174 of 200 on seeds 4 and 5
 (`robust`: 200 and 199), every loss a divergence within the first 7 s. This script
 takes the same vehicles (hysteresis, design model nominal, no disturbance), finds the
-ones the default design loses within ``--t-final`` (30 s: all its losses are start-up
+ones that design loses within ``--t-final`` (30 s: all its losses are start-up
 transients), and flies each again with one change at a time:
 
 * the three observers switched off (ω_V = ω_γ = ω_Q = 0.01 rad/s), the design's stage
@@ -40,6 +41,11 @@ ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "analysis" / "results" / "observer_l20_diagnosis.json"
 SEEDS = (4, 5)
 #: `robust`'s stage gains, in the observer factory's keyword names.
+#: The first search's design (the default until 2026-12-22; ``analysis/observer_design.py``
+#: says why it was replaced): the design this diagnosis is of.
+FIRST_DESIGN = {"omega_V": 2.0, "omega_gamma": 0.334, "omega_Q": 8.0, "lumped": "gamma",
+                "rate_feedforward": 0.0, "k_h": 1.55, "k_gamma": 20.2, "k_theta": 3.18,
+                "k_Q": 22.2, "ki_h": 1.0, "ki_gamma": 1.28}
 ROBUST_GAINS = {"k_h": 0.5, "k_gamma": 15.0, "k_theta": 3.0, "k_Q": 25.0, "ki_h": 0.2,
                 "ki_gamma": 10.0}
 
@@ -89,7 +95,6 @@ def _soft_start(sc, default: dict, robust: dict, switch: float, horizon: float) 
 
 def main(argv=None) -> int:
     from hfvctl._io import atomic_write_text
-    from hfvctl.blocks.observer import DEFAULT_DESIGN
     from hfvctl.sim.scenarios import run
     from hfvctl.studies.campaign import CampaignSpec
 
@@ -99,23 +104,24 @@ def main(argv=None) -> int:
     ap.add_argument("--soft-start", type=float, default=20.0)
     ap.add_argument("--soft-horizon", type=float, default=120.0)
     a = ap.parse_args(argv)
-    variants = {"observers_off": {**DEFAULT_DESIGN, "omega_V": 0.01, "omega_gamma": 0.01,
+    variants = {"observers_off": {**FIRST_DESIGN, "omega_V": 0.01, "omega_gamma": 0.01,
                                   "omega_Q": 0.01},
-                "robust_stage_gains": {**DEFAULT_DESIGN, **ROBUST_GAINS},
-                **{f"robust_{g}": {**DEFAULT_DESIGN, g: v} for g, v in ROBUST_GAINS.items()}}
+                "robust_stage_gains": {**FIRST_DESIGN, **ROBUST_GAINS},
+                **{f"robust_{g}": {**FIRST_DESIGN, g: v} for g, v in ROBUST_GAINS.items()}}
     t0 = time.perf_counter()
     out = {"command": "python analysis/observer_l20_diagnosis.py " + " ".join(argv or sys.argv[1:]),
            "date": time.strftime("%Y-%m-%d"),
            "machine": f"{platform.machine()} {os.cpu_count()} cores", "seeds": list(SEEDS),
            "n": a.n, "t_final": a.t_final, "soft_start_s": a.soft_start,
-           "soft_horizon_s": a.soft_horizon, "default_design": DEFAULT_DESIGN,
+           "soft_horizon_s": a.soft_horizon, "default_design": FIRST_DESIGN,
            "robust_gains": ROBUST_GAINS, "by_seed": {}}
     for seed in SEEDS:
         spec = CampaignSpec(n=a.n, seed=seed, cases=("hysteresis",), controllers=("observer",),
                             preset="robust", dispersion="0.2", t_final=a.t_final)
         lost, flown = [], []
         for i in range(a.n):
-            sc = spec.scenario(i, "hysteresis", "observer")
+            sc = spec.scenario(i, "hysteresis", "observer").replace(
+                controller_kwargs=FIRST_DESIGN)
             r = run(sc)
             if r.status == "no_trim":
                 continue
@@ -129,7 +135,7 @@ def main(argv=None) -> int:
                              float(max(abs(r.outputs[L.index("delta_e")])))))
             entry["rescued_by"] = [name for name, kw in variants.items()
                                    if run(sc.replace(controller_kwargs=kw)).ok]
-            if _soft_start(sc, DEFAULT_DESIGN, variants["robust_stage_gains"], a.soft_start,
+            if _soft_start(sc, FIRST_DESIGN, variants["robust_stage_gains"], a.soft_start,
                            a.soft_horizon):
                 entry["rescued_by"].append("soft_start")
             lost.append(entry)

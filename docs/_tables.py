@@ -279,6 +279,31 @@ def l20_diagnosis(results: dict) -> dict:
             "l20_past_30deg": sum(e["max_abs_delta_e_deg"] > 30.0 for e in lost)}
 
 
+def observer_design_front(results: dict) -> str:
+    """The observer design search's trade: the least linear rms e_h among the candidates
+    that met the linear constraints, by how many of the first training vehicles they miss
+    the targets on beyond `robust`'s misses (``observer_design.json``)."""
+    data = results.get("observer_design")
+    if not data:
+        return ""
+    robust_missed = set(data["robust"]["missed"])
+    first = data["constraints"]["first_flights"]  # a candidate missing none of them flies all
+    flown = [r for r in data["candidates"] if r.get("missed") is not None]
+    rows = ["| vehicles missed beyond `robust`'s | candidates | "
+            "least rms e_h [ft] | its rms e_V / `robust`'s | its k_γ | its k_i,γ |",
+            "|---|---|---|---|---|---|"]
+    for lo, hi in ((0, 0), (1, 2), (3, 5), (6, 10), (11, first)):
+        group = [r for r in flown if lo <= len(set(r["missed"]) - robust_missed) <= hi]
+        if not group:
+            continue
+        best = min(group, key=lambda r: r["rms_e_h"])
+        label = f"{lo}" if lo == hi else f"{lo}–{hi}"
+        rows.append(f"| {label} | {len(group)} | {best['rms_e_h']:.3f} | "
+                    f"{best['rms_e_V'] / data['robust']['rms_e_V']:.2f} | "
+                    f"{best['kwargs']['k_gamma']:.3g} | {best['kwargs']['ki_gamma']:.3g} |")
+    return "\n".join(rows)
+
+
 def all_tables(results: dict) -> dict:
     return {**l20_diagnosis(results),
             "sil_rates": sil_rates(results), "sil_campaign": sil_campaign(results),
@@ -287,6 +312,7 @@ def all_tables(results: dict) -> dict:
             "limit_pareto": limit_pareto(results), "limit_grid": limit_grid(results),
             "internal_model": internal_model(results),
             "observer_sweep": observer_sweep(results),
+            "observer_design_front": observer_design_front(results),
             "observer_acceptance": observer_acceptance(results),
             "observer_margins": observer_margins(results),
             "observer_internal_L10": observer_internal_L10(results)}

@@ -44,8 +44,8 @@ def test_each_observer_estimates_a_constant_disturbance_on_its_channel(signal, v
 def test_without_disturbance_it_tracks_the_climb_to_the_campaign_targets(case):
     # `robust`'s campaign targets (|e_V(200)| <= 1e-4 ft/s, |e_h(200)| <= 1e-3 ft: the
     # acceptance's at L = 20 %) and its nominal bounds after 20 s; its nominal final
-    # altitude target, 1e-4 ft, the default design misses (2.4e-4 ft: k_i,h = 1 against
-    # the faster h stage's ramp lag; docs, disturbance-limit page)
+    # altitude target, 1e-4 ft, the default design misses (8e-4 ft, still converging at
+    # 200 s: its search asked for the campaign targets only; docs, disturbance-limit page)
     r = run(Scenario(case=case, controller=FACTORY, preset="robust", t_final=200.0))
     assert r.ok
     after = r.t >= 20.0
@@ -235,3 +235,21 @@ def test_simulate_refuses_a_preset_its_law_does_not_read(controller, tmp_path):
     line, = res.stderr.strip().splitlines()
     assert "--preset is not read by --controller" in line and controller in line
     assert not (tmp_path / "x").exists()
+
+
+def test_the_default_design_is_the_one_its_search_chose_and_checked():
+    # analysis/observer_design.py records the chosen design with the constraints it met
+    # rounded; the block's defaults must be that design, not a number typed elsewhere
+    import json
+    from pathlib import Path
+
+    from hfvctl.blocks.observer import DEFAULT_DESIGN
+
+    record = json.loads((Path(__file__).resolve().parents[1] / "analysis" / "results" /
+                         "observer_design.json").read_text())
+    chosen = record["chosen"]
+    assert chosen["feasible"] and chosen["flown"] == record["constraints"]["runs"]
+    assert chosen["kwargs"] == DEFAULT_DESIGN
+    assert set(chosen["missed"]) <= set(record["robust"]["missed"])
+    assert min(chosen["margin_delta_e"], chosen["margin_Phi"]) >= 0.6
+    assert chosen["rms_e_V"] <= record["robust"]["rms_e_V"]

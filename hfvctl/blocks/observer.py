@@ -26,17 +26,19 @@ g_V = ∂V̇/∂Φ, g_γ = ∂γ̇/∂α and g_Q = ∂Q̇/∂δe of the design m
 without its derivative, would otherwise lag).
 
 The default design (:data:`DEFAULT_DESIGN`, ``analysis/observer_design.py``): the γ
-channel lumped, ω = 2, 0.334, 8 rad/s and the h, γ, θ, Q stage gains re-tuned with it on
-the linearised loop (cruise trim, 0.03 s servos) to the least rms altitude error under
-SPEC 9's d_γ and d_Q spectra (0.40 ft against `robust`'s 0.63) with disk margins ≈ 0.6 at
-δe and at Φ; k_i,h = 1 (held there in the search) and the other settings `robust`'s.
+channel lumped, ω = 2, 0.26, 8 rad/s and the V, h, γ, θ, Q stage gains and the V, h, γ
+integral gains re-tuned with it on the linearised loop (cruise trim, 0.03 s servos) to
+the least rms altitude error under SPEC 9's d_γ and d_Q spectra (0.53 ft against
+`robust`'s 0.63), with disk margins ≥ 0.6 at δe and at Φ, rms e_V no larger than
+`robust`'s, k_Q ≤ 30 and `robust`'s 200 s targets met on 200 dispersed training vehicles
+(L = 20 %) wherever `robust` meets them; the other settings `robust`'s.
 Why the gains move with the observer: the γ compensation reaches the flight path only
 through the θ and Q stages, and `robust`'s altitude chain peaks at 1–3 rad/s (|e_h/d_γ|
 above the open loop's V/ω² there), exactly where the noise is; an observer on `robust`'s
 gains alone gains nothing (0.644 ft linear against 0.635; on the nonlinear vehicle no
-bandwidth beats `robust`). The price: it flies every training vehicle at L = 10 % but
-not the largest model errors at L = 20 % (2 of 24), where `robust` does (the results
-page on the disturbance limit).
+bandwidth beats `robust`). The price of more: a stiffer γ stage rejects more (0.40 ft
+at k_γ = 20.2 with k_i,h = 1, the first design) but loses the vehicles with the largest
+model errors at L = 20 % (the results page on the disturbance limit).
 
 Measured signals: V, h, γ, θ, Q (those every built-in law reads); the gyro is taken not
 to see the bending (ψ1 = ψ2 = 0 in the design model: the bending does not enter the
@@ -91,11 +93,12 @@ OBSERVER_OUTPUTS = ("Phi_cmd", "delta_e_cmd", "e_V", "e_h", "d_hat_V", "d_hat_ga
                     "d_hat_Q")
 #: The default design (module docstring; ``analysis/observer_design.py``): observer
 #: bandwidths ω [rad/s], the channels lumped, κ [-], and the stage gains replacing the
-#: preset's (k_h [ft/s per ft], k_γ [rad per rad], k_θ [rad/s per rad], k_Q [rad per
-#: rad/s], k_i,h [ft/s per ft·s], k_i,γ [rad per rad·s]; None: the preset's own).
-DEFAULT_DESIGN = {"omega_V": 2.0, "omega_gamma": 0.334, "omega_Q": 8.0, "lumped": "gamma",
-                  "rate_feedforward": 0.0, "k_h": 1.55, "k_gamma": 20.2, "k_theta": 3.18,
-                  "k_Q": 22.2, "ki_h": 1.0, "ki_gamma": 1.28}
+#: preset's (k_V [Φ per ft/s], k_h [ft/s per ft], k_γ [rad per rad], k_θ [rad/s per rad],
+#: k_Q [rad per rad/s], k_i,V [Φ per ft/s·s], k_i,h [ft/s per ft·s], k_i,γ [rad per
+#: rad·s]; None: the preset's own).
+DEFAULT_DESIGN = {"omega_V": 2.0, "omega_gamma": 0.26, "omega_Q": 8.0, "lumped": "gamma",
+                  "rate_feedforward": 0.0, "k_V": 2.09, "k_h": 0.543, "k_gamma": 20.6,
+                  "k_theta": 2.34, "k_Q": 30.0, "ki_V": 15.6, "ki_h": 0.191, "ki_gamma": 1.82}
 #: Channels whose known part may be reduced to their control's linear effect.
 CHANNELS = ("V", "gamma", "Q")
 
@@ -152,10 +155,12 @@ def observer_controller(design_params: HFVParams | None = None, design_trim=None
                         omega_Q: float = DEFAULT_DESIGN["omega_Q"], servo_tau: float = 0.03,
                         lumped: str = DEFAULT_DESIGN["lumped"],
                         rate_feedforward: float = DEFAULT_DESIGN["rate_feedforward"],
+                        k_V: float | None = DEFAULT_DESIGN["k_V"],
                         k_h: float | None = DEFAULT_DESIGN["k_h"],
                         k_gamma: float | None = DEFAULT_DESIGN["k_gamma"],
                         k_theta: float | None = DEFAULT_DESIGN["k_theta"],
                         k_Q: float | None = DEFAULT_DESIGN["k_Q"],
+                        ki_V: float | None = DEFAULT_DESIGN["ki_V"],
                         ki_h: float | None = DEFAULT_DESIGN["ki_h"],
                         ki_gamma: float | None = DEFAULT_DESIGN["ki_gamma"],
                         name: str = "controller") -> ct.NonlinearIOSystem:
@@ -180,7 +185,7 @@ def observer_controller(design_params: HFVParams | None = None, design_trim=None
         control's linear effect.
     rate_feedforward : float
         κ in [0, 1]: the share of the γ compensation's rate fed to χ_Q.
-    k_h, k_gamma, k_theta, k_Q, ki_h, ki_gamma : float or None
+    k_V, k_h, k_gamma, k_theta, k_Q, ki_V, ki_h, ki_gamma : float or None
         Stage gains replacing the preset's (units in :data:`DEFAULT_DESIGN`); None keeps
         the preset's.
 
@@ -215,9 +220,10 @@ def observer_controller(design_params: HFVParams | None = None, design_trim=None
     trim = design_trim if design_trim is not None else trim_cruise(7700.0, 85000.0, params)
     design = get_preset(parse_preset(preset) if isinstance(preset, str) else preset)
     changes = {f"{stage}__{gain}": _check_positive(f"{gain}_{stage}", v)
-               for stage, gain, v in (("h", "k", k_h), ("gamma", "k", k_gamma),
-                                      ("theta", "k", k_theta), ("Q", "k", k_Q),
-                                      ("h", "ki", ki_h), ("gamma", "ki", ki_gamma))
+               for stage, gain, v in (("V", "k", k_V), ("h", "k", k_h),
+                                      ("gamma", "k", k_gamma), ("theta", "k", k_theta),
+                                      ("Q", "k", k_Q), ("V", "ki", ki_V), ("h", "ki", ki_h),
+                                      ("gamma", "ki", ki_gamma))
                if v is not None}
     if changes:
         design = design.replace(**changes)
