@@ -30,8 +30,8 @@ observers); 24 flights could not tell a design that loses 10 % from one that los
 Designs with small integral gains (k_i,h ≈ 0.3, k_i,γ ≈ 0.1, found by hand) fly every
 training vehicle for 10 s with rms e_h ≈ 0.5 ft, but converge too slowly to meet the
 targets at 200 s on most of them (40 of 200); a run of this search with 10 s flights and
-the nominal climb's final error as constraints found only rms 0.93 ft (its least rms is
-the start here): the flights must be the targets' own.
+the nominal climb's final error as constraints found only rms 0.93 ft: the flights must be
+the targets' own. Where the later runs started and what they found: ``START``.
 
     python analysis/observer_design.py --budget 320 --workers 2   # ≈ 90 min
     python analysis/observer_design.py --post-check-only          # of a search stopped early
@@ -68,11 +68,11 @@ NAMES = ("k_V", "k_h", "k_gamma", "k_theta", "k_Q", "ki_V", "ki_h", "ki_gamma", 
 START = (1.73, 0.459, 19.3, 2.1, 28.9, 19.2, 0.19, 2.14, 0.291)
 #: Hard bounds of the search where a constraint is a bound (the k_Q cap) or a run found
 #: the targets missed (k_i,γ).
-BOUNDS = {"k_Q": (None, 30.0), "ki_gamma": (1.2, None)}
+MAX_K_Q = 30.0
+BOUNDS = {"k_Q": (None, MAX_K_Q), "ki_gamma": (1.2, None)}
 #: Held: ω_V, ω_Q [rad/s], the γ channel lumped, no rate feed-forward.
 FIXED = {"omega_V": 2.0, "omega_Q": 8.0, "lumped": "gamma", "rate_feedforward": 0.0}
 NOMINAL_MARGIN = 0.6
-MAX_K_Q = 30.0
 #: `robust`'s campaign targets at 200 s (analysis/robust_preset.py): what each training
 #: flight must meet, unless `robust` misses it on that vehicle too.
 TARGETS = {"e_V": 1e-4, "e_h": 1e-3}
@@ -262,10 +262,10 @@ def main(argv=None) -> int:
            "margin_Phi": ph, "missed": missed("aatc", None, order)}
     print("robust", json.dumps(ref), flush=True)
     rows = []
-    lower = [math.log(BOUNDS[n][0] / s) if BOUNDS.get(n, (None,))[0] else None
-             for n, s in zip(NAMES, START)]
-    upper = [math.log(BOUNDS[n][1] / s) if n in BOUNDS and BOUNDS[n][1] else None
-             for n, s in zip(NAMES, START)]
+    # the bounds in the search's coordinates, log(gain / START)
+    lower, upper = ([None if b is None else math.log(b / s)
+                     for b, s in zip((BOUNDS.get(n, (None, None))[side] for n in NAMES), START)]
+                    for side in (0, 1))
     es = cma.CMAEvolutionStrategy([0.0] * len(NAMES), a.sigma,
                                   {"maxfevals": a.budget, "popsize": 8, "seed": a.seed,
                                    "bounds": [lower, upper], "verbose": -9})
