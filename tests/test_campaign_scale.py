@@ -19,6 +19,7 @@ import time
 import numpy as np
 import pytest
 from clirun import CLI as _CLI
+from clirun import run_cli
 
 from hfvctl.model.params import HFVParams
 from hfvctl.studies.campaign import (
@@ -378,8 +379,7 @@ def test_a_terminals_ctrl_c_on_a_local_cluster_stops_everything_at_once_in_one_l
 def test_horizon_rate_and_meaningless_flags_are_refused_before_anything_runs(
         argv, match, tmp_path):
     out = tmp_path / "out"
-    proc = subprocess.run(_CLI + argv + ["--out", str(out)], capture_output=True, text=True,
-                          timeout=120)
+    proc = run_cli(argv + ["--out", str(out)])
     assert proc.returncode == 2, proc.stderr
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("hfvctl: error:"), proc.stderr
@@ -498,17 +498,15 @@ def test_sweep_runs_each_level_it_names(tmp_path):
 
 
 def test_campaign_refuses_the_interconnect_backend(tmp_path):
-    proc = subprocess.run(_CLI + ["campaign", "--n", "1", "--backend", "interconnect", "--out",
-                                  str(tmp_path / "o")], capture_output=True, text=True,
-                          timeout=120)
+    proc = run_cli(["campaign", "--n", "1", "--backend", "interconnect", "--out",
+                    str(tmp_path / "o")])
     assert proc.returncode == 2 and "--backend" in proc.stderr
     assert not (tmp_path / "o").exists()
 
 
 def test_no_figures_and_workers_do_what_they_say(tmp_path):
     base = ["campaign", "--n", "1", "--t-final", "1", "--controllers", "catc"]
-    a = subprocess.run(_CLI + base + ["--workers", "1", "--out", str(tmp_path / "a")],
-                       capture_output=True, text=True, timeout=300)
+    a = run_cli(base + ["--workers", "1", "--out", str(tmp_path / "a")])  # no process needed
     b = subprocess.run(_CLI + base + ["--workers", "2", "--no-figures", "--out",
                                       str(tmp_path / "b")], capture_output=True, text=True,
                        timeout=300)

@@ -477,13 +477,14 @@ def test_time_varying_inputs_build_one_integrator_per_input_set_not_per_chunk():
     from hfvctl.sim import integrate as ig
 
     sys = _mimo()
-    T = np.linspace(0, 30, 3001)     # several chunks
+    T = np.linspace(0, 30, 601)      # several chunks (of ≈ 5 s)
     ig._BAKED.clear()
     for k in range(2):
         U = [np.cos((k + 1) * T), np.sin(T)]
         builds = len(ig._BAKED)
+        ref = _reference(sys, T, U, [0.5])
         for _ in range(2):           # the same inputs again: nothing new is built
             resp, _ = _ours(sys, T, U, [0.5])
-            _assert_agrees(resp, _reference(sys, T, U, [0.5]))
+            _assert_agrees(resp, ref)
             assert resp.solver_stats["chunks"] >= 3
         assert len(ig._BAKED) == builds + 1

@@ -11,6 +11,7 @@ import subprocess
 import numpy as np
 import pytest
 from clirun import CLI as _CLI
+from clirun import run_cli
 from userblocks import ENV
 
 from hfvctl.blocks.controllers import PRESETS
@@ -119,11 +120,12 @@ def test_simulate_flags_and_the_scenario_file_rerun_to_the_same_numbers(tmp_path
     text = (tmp_path / "a" / "scenario.toml").read_text()
     assert "[controller_kwargs]\nh_k = 0.6\nlabel = \"x\"" in text
     # the file names code: refused unless the user names it too
-    refused = _cli(["simulate", "--scenario", str(tmp_path / "a" / "scenario.toml"),
-                    "--no-figures", "--out", str(tmp_path / "b")])
+    refused = run_cli(["simulate", "--scenario", str(tmp_path / "a" / "scenario.toml"),
+                       "--no-figures", "--out", str(tmp_path / "b")])
     _one_line(refused, "names code to import")
-    again = _cli(["simulate", "--scenario", str(tmp_path / "a" / "scenario.toml"),
-                  "--controller", FACTORY, "--no-figures", "--out", str(tmp_path / "b")])
+    # in this process: the file reruns to the numbers of another process
+    again = run_cli(["simulate", "--scenario", str(tmp_path / "a" / "scenario.toml"),
+                     "--controller", FACTORY, "--no-figures", "--out", str(tmp_path / "b")])
     assert again.returncode == 0, again.stderr
     m1, m2 = (json.loads((tmp_path / d / "metrics.json").read_text()) for d in "ab")
     assert m1["e_h"] == m2["e_h"] and m1["e_V"] == m2["e_V"]
@@ -141,7 +143,7 @@ def test_simulate_flags_and_the_scenario_file_rerun_to_the_same_numbers(tmp_path
       "--controller-kwarg", "h_k=0.3"], "exactly one factory"),
 ])
 def test_bad_keyword_argument_flags_are_one_line_exit_2(tmp_path, args, words):
-    proc = _cli(args + ["--t-final", "1", "--no-figures", "--out", str(tmp_path / "o")])
+    proc = run_cli(args + ["--t-final", "1", "--no-figures", "--out", str(tmp_path / "o")])
     _one_line(proc, words)
 
 
@@ -219,10 +221,10 @@ def test_the_tuned_scenario_reruns_through_simulate_to_the_nominal_row(tmp_path)
     assert summary["design"]["controller_kwargs"]["h_k"] == summary["tuned"]["kw.h_k"]
     nominal = [r for r in _rows(out) if r["evaluation"] == summary["best_evaluation"]
                and r["model_kind"] == "nominal"][0]
-    refused = _cli(["simulate", "--scenario", str(out / "tuned_scenario.toml"),
+    refused = run_cli(["simulate", "--scenario", str(out / "tuned_scenario.toml"),
                     "--no-figures", "--out", str(tmp_path / "s")])
     _one_line(refused, "names code to import")
-    sim = _cli(["simulate", "--scenario", str(out / "tuned_scenario.toml"), "--controller",
+    sim = run_cli(["simulate", "--scenario", str(out / "tuned_scenario.toml"), "--controller",
                 FACTORY, "--no-figures", "--out", str(tmp_path / "s")])
     assert sim.returncode == 0, sim.stderr
     m = json.loads((tmp_path / "s" / "metrics.json").read_text())
@@ -240,13 +242,13 @@ def test_the_tuned_scenario_reruns_through_simulate_to_the_nominal_row(tmp_path)
                                                           rel=1e-12)
     import shlex
 
-    again_margins = _cli(shlex.split(summary["stability_command"])[1:] + ["--json"])
+    again_margins = run_cli(shlex.split(summary["stability_command"])[1:] + ["--json"])
     assert again_margins.returncode == 0, again_margins.stderr
     printed = json.loads(again_margins.stdout)["margins"]
     for loop in ("delta_e", "Phi"):
         assert printed[loop]["disk_margin"] == pytest.approx(got[loop]["disk_margin"],
                                                              rel=1e-12)
-    again = _cli(args)
+    again = run_cli(args)
     assert again.returncode == 0, again.stderr
     assert json.loads((out / "tune.json").read_text())["ran_now"] == 0
     # the CLI's 2 workers gave the rows of the same tune run serially
@@ -390,8 +392,8 @@ def _toml_table(text):
 def test_bad_keyword_argument_tunes_exit_2_with_one_line(tmp_path, tunables, flags, words):
     (tmp_path / "t.toml").write_text(tunables + "\n")
     out = tmp_path / "o"
-    proc = _cli(["tune", "--tunables", str(tmp_path / "t.toml"), "--t-final", "30",
-                 "--out", str(out)] + flags)
+    proc = run_cli(["tune", "--tunables", str(tmp_path / "t.toml"), "--t-final", "30",
+                    "--out", str(out)] + flags)
     _one_line(proc, words)
     assert not out.exists()
 

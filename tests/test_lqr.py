@@ -15,6 +15,7 @@ import oracle
 import pytest
 import scipy.linalg
 
+import hfvctl
 from hfvctl.blocks.actuators import ideal_actuator
 from hfvctl.blocks.lqr import (
     INTEGRAL_STATES,
@@ -398,8 +399,10 @@ def climb(design):
     sys, x0 = _closed_loop(design)
     t = np.linspace(0.0, 200.0, 2001)  # 10 Hz
     U = np.vstack([np.full_like(t, 8000.0), np.full_like(t, 86000.0)])
-    resp = ct.input_output_response(sys, t, U, x0, solve_ivp_method="LSODA",
-                                    solve_ivp_kwargs={"rtol": 1e-6})
+    # the drop-in: python-control's answer (its trace is checked against the blocks'
+    # own functions along the run), compiled; LSODA here took 35 s of the fast suite
+    resp = hfvctl.input_output_response(sys, t, U, x0, rtol=1e-8, atol=1e-10)
+    assert resp.solver_stats["engine"] == "casadi-cvodes"
     lin = ct.linearize(sys, x0, [design.trim.states[0], design.trim.states[1]])
     lin_resp = ct.forced_response(lin, t, U - np.array([[7700.0], [85000.0]]))
     return t, dict(zip(_OUTS, resp.outputs)), dict(zip(_OUTS, lin_resp.outputs))
