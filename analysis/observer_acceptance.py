@@ -35,8 +35,10 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "analysis" / "results" / "observer_acceptance.json"
 SEEDS = (4, 5)
-#: `robust`'s campaign targets (analysis/robust_preset.py, CAMPAIGN_TARGETS).
-TARGETS = {"e_V_200": 1e-4, "e_h_200": 1e-3}
+sys.path.insert(0, str(ROOT / "analysis"))
+import robust_preset as rp  # noqa: E402  (`robust`'s campaign targets, one definition)
+
+TARGETS = {k: rp.CAMPAIGN_TARGETS[k] for k in ("e_V_200", "e_h_200")}
 
 
 def _f(r, key):
@@ -48,17 +50,11 @@ def _f(r, key):
     return v
 
 
-def _meets(r) -> bool:
-    return (r["status"] == "ok" and abs(_f(r, "e_V_final")) <= TARGETS["e_V_200"]
-            and abs(_f(r, "e_h_final")) <= TARGETS["e_h_200"]
-            and str(r["chattering"]).lower() not in ("true", "1"))
-
-
 def _stats(rows: list[dict]) -> dict:
     from hfvctl.studies.campaign import wilson_interval
 
     ok = [r for r in rows if r["status"] == "ok"]
-    meets = sum(_meets(r) for r in rows)
+    meets = sum(rp.meets_campaign_targets(r) for r in rows)
     maxeh = [abs(_f(r, "max_abs_e_h_after_20s")) for r in ok]
     ev = [abs(_f(r, "e_V_final")) for r in ok]
     jumps = [r for r in ok if _f(r, "delta_e_cmd.jumps") > 0 or _f(r, "delta_e.jumps") > 0]

@@ -58,6 +58,9 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "analysis" / "results" / "observer_design.json"
+sys.path.insert(0, str(ROOT / "analysis"))
+import robust_preset as rp  # noqa: E402  (`robust`'s campaign targets, one definition)
+
 #: What is searched (log scale) and from where. A second run of this search, without k_V
 #: and k_i,V (2026-12-22, stopped at 80 candidates), found every design below 0.77 ft
 #: held back by the velocity constraint; a third, with them, from that run's least rms
@@ -75,7 +78,7 @@ FIXED = {"omega_V": 2.0, "omega_Q": 8.0, "lumped": "gamma", "rate_feedforward": 
 NOMINAL_MARGIN = 0.6
 #: `robust`'s campaign targets at 200 s (analysis/robust_preset.py): what each training
 #: flight must meet, unless `robust` misses it on that vehicle too.
-TARGETS = {"e_V": 1e-4, "e_h": 1e-3}
+TARGETS = {"e_V": rp.CAMPAIGN_TARGETS["e_V_200"], "e_h": rp.CAMPAIGN_TARGETS["e_h_200"]}
 RUN_HORIZON = 200.0
 FIRST_FLIGHTS = 40
 #: Penalty per training vehicle missed beyond `robust`'s misses [ft of rms e_h].

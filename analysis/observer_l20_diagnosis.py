@@ -21,8 +21,11 @@ It also records, for every vehicle, how far its trim is from the design model's 
 δe*, Φ*), for the lost vehicles and the others.
 
     python analysis/observer_l20_diagnosis.py        # ≈ 4 min on one core
+    python analysis/observer_l20_diagnosis.py --design default   # the default design's
 
-Writes ``analysis/results/observer_l20_diagnosis.json``.
+Writes ``analysis/results/observer_l20_diagnosis.json`` (``--design first``) or
+``observer_l20_diagnosis_default.json``. A vehicle that finishes but misses `robust`'s
+targets at 200 s is not a loss here (``analysis/observer_acceptance.py`` counts those).
 """
 
 from __future__ import annotations
@@ -38,7 +41,7 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-OUT = ROOT / "analysis" / "results" / "observer_l20_diagnosis.json"
+RESULTS = ROOT / "analysis" / "results"
 SEEDS = (4, 5)
 #: `robust`'s stage gains, in the observer factory's keyword names.
 #: The first search's design (the default until 2026-12-22; ``analysis/observer_design.py``
@@ -103,17 +106,24 @@ def main(argv=None) -> int:
     ap.add_argument("--t-final", type=float, default=30.0)
     ap.add_argument("--soft-start", type=float, default=20.0)
     ap.add_argument("--soft-horizon", type=float, default=120.0)
+    ap.add_argument("--design", choices=("first", "default"), default="first",
+                    help="the first search's design, or the observer's default now")
     a = ap.parse_args(argv)
-    variants = {"observers_off": {**FIRST_DESIGN, "omega_V": 0.01, "omega_gamma": 0.01,
+    from hfvctl.blocks.observer import DEFAULT_DESIGN
+
+    design = FIRST_DESIGN if a.design == "first" else dict(DEFAULT_DESIGN)
+    out_path = RESULTS / ("observer_l20_diagnosis.json" if a.design == "first"
+                          else "observer_l20_diagnosis_default.json")
+    variants = {"observers_off": {**design, "omega_V": 0.01, "omega_gamma": 0.01,
                                   "omega_Q": 0.01},
-                "robust_stage_gains": {**FIRST_DESIGN, **ROBUST_GAINS},
-                **{f"robust_{g}": {**FIRST_DESIGN, g: v} for g, v in ROBUST_GAINS.items()}}
+                "robust_stage_gains": {**design, **ROBUST_GAINS},
+                **{f"robust_{g}": {**design, g: v} for g, v in ROBUST_GAINS.items()}}
     t0 = time.perf_counter()
     out = {"command": "python analysis/observer_l20_diagnosis.py " + " ".join(argv or sys.argv[1:]),
            "date": time.strftime("%Y-%m-%d"),
            "machine": f"{platform.machine()} {os.cpu_count()} cores", "seeds": list(SEEDS),
            "n": a.n, "t_final": a.t_final, "soft_start_s": a.soft_start,
-           "soft_horizon_s": a.soft_horizon, "default_design": FIRST_DESIGN,
+           "soft_horizon_s": a.soft_horizon, "default_design": design, "design": a.design,
            "robust_gains": ROBUST_GAINS, "by_seed": {}}
     for seed in SEEDS:
         spec = CampaignSpec(n=a.n, seed=seed, cases=("hysteresis",), controllers=("observer",),
@@ -121,7 +131,7 @@ def main(argv=None) -> int:
         lost, flown = [], []
         for i in range(a.n):
             sc = spec.scenario(i, "hysteresis", "observer").replace(
-                controller_kwargs=FIRST_DESIGN)
+                controller_kwargs=design)
             r = run(sc)
             if r.status == "no_trim":
                 continue
@@ -135,7 +145,7 @@ def main(argv=None) -> int:
                              float(max(abs(r.outputs[L.index("delta_e")])))))
             entry["rescued_by"] = [name for name, kw in variants.items()
                                    if run(sc.replace(controller_kwargs=kw)).ok]
-            if _soft_start(sc, FIRST_DESIGN, variants["robust_stage_gains"], a.soft_start,
+            if _soft_start(sc, design, variants["robust_stage_gains"], a.soft_start,
                            a.soft_horizon):
                 entry["rescued_by"].append("soft_start")
             lost.append(entry)
@@ -155,8 +165,8 @@ def main(argv=None) -> int:
         print(seed, json.dumps({k: v for k, v in out["by_seed"][str(seed)].items()
                                 if k != "lost_runs"}), flush=True)
     out["wall_time_s"] = time.perf_counter() - t0
-    atomic_write_text(OUT, json.dumps(out, indent=1) + "\n")
-    print(OUT)
+    atomic_write_text(out_path, json.dumps(out, indent=1) + "\n")
+    print(out_path)
     return 0
 
 

@@ -63,6 +63,22 @@ NOMINAL_TARGETS = {"e_V_200": 1e-5, "e_h_200": 1e-4, "max_e_h_after_20": 0.5,
                    "max_e_V_after_20": 0.02}
 CAMPAIGN_TARGETS = {"e_V_200": 1e-4, "e_h_200": 1e-3, "p95_max_e_h_after_20": 2.0,
                     "fraction": {0.1: 0.95, 0.2: 0.90}}
+
+
+def meets_campaign_targets(row: dict) -> bool:
+    """A campaign row (a store's or ``runs.csv``'s) that finished, without chattering, within
+    :data:`CAMPAIGN_TARGETS`' final errors; a missing value is a miss."""
+    def value(key):
+        try:
+            return abs(float(row.get(key)))
+        except (TypeError, ValueError):
+            return math.nan
+
+    return (row["status"] == "ok" and value("e_V_final") <= CAMPAIGN_TARGETS["e_V_200"]
+            and value("e_h_final") <= CAMPAIGN_TARGETS["e_h_200"]
+            and str(row["chattering"]).lower() not in ("true", "1"))
+
+
 #: Hold-phase criteria (decided here, see the module docstring).
 GROWTH_FACTOR = 2.0
 NOISE_FLOOR = {"e_V": 1e-7, "e_h": 1e-6}
@@ -258,17 +274,12 @@ def _campaign_stats(rows: list[dict], level: float, n: int) -> dict:
     rows = [r for r in rows if int(r["run"]) < n]
     ok = [r for r in rows if r["status"] == "ok"]
 
-    def good(r):
-        return (r["status"] == "ok" and abs(float(r["e_V_final"])) <= CAMPAIGN_TARGETS["e_V_200"]
-                and abs(float(r["e_h_final"])) <= CAMPAIGN_TARGETS["e_h_200"]
-                and str(r["chattering"]).lower() not in ("true", "1"))
-
     def q(key, p, src=ok):
         v = [abs(float(r[key])) for r in src if r.get(key) not in (None, "")]
         v = [x for x in v if math.isfinite(x)]
         return float(np.percentile(v, p)) if v else None
 
-    n_good = sum(good(r) for r in rows)
+    n_good = sum(meets_campaign_targets(r) for r in rows)
     chat = sum(str(r["chattering"]).lower() in ("true", "1") for r in ok)
     p95 = q("max_abs_e_h_after_20s", 95)
     need = CAMPAIGN_TARGETS["fraction"].get(round(level, 3))

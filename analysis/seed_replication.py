@@ -322,20 +322,13 @@ def _num(v) -> float:
         return math.nan
 
 
-def _meets_all(r: dict) -> bool:
-    # robust_preset._campaign_stats' good(); checked against its count below
-    return (r["status"] == "ok" and abs(_num(r["e_V_final"])) <= rp.CAMPAIGN_TARGETS["e_V_200"]
-            and abs(_num(r["e_h_final"])) <= rp.CAMPAIGN_TARGETS["e_h_200"]
-            and not r["chattering"])
-
-
 def _accurate(r: dict) -> bool:
     # hfvctl.studies.campaign.summarize's accurate velocity
     return (r["status"] == "ok" and math.isfinite(_num(r["e_V_final"]))
             and abs(_num(r["e_V_final"])) <= ACCURATE_E_V and not r["chattering"])
 
 
-_EVENTS = {"meets_all": _meets_all, "accurate_velocity": _accurate,
+_EVENTS = {"meets_all": rp.meets_campaign_targets, "accurate_velocity": _accurate,
            "chattering": lambda r: bool(r["chattering"])}
 
 

@@ -263,20 +263,21 @@ def observer_internal_L10(results: dict) -> str:
                      for key, e in data.items())
 
 
-def l20_diagnosis(results: dict) -> dict:
+def l20_diagnosis(results: dict, name: str = "observer_l20_diagnosis",
+                  prefix: str = "l20") -> dict:
     """The L = 20 % losses of the observer law and what flies them, over both seeds
-    (``observer_l20_diagnosis.json``)."""
-    data = results.get("observer_l20_diagnosis")
+    (``observer_l20_diagnosis.json``: the first design; ``…_default.json``: the default)."""
+    data = results.get(name)
     if not data:
-        return {"l20_lost": None, "l20_rescued": {}, "l20_last_loss": float("nan"),
-                "l20_past_30deg": None}
+        return {f"{prefix}_lost": None, f"{prefix}_rescued": {},
+                f"{prefix}_last_loss": float("nan"), f"{prefix}_past_30deg": None}
     seeds = list(data["by_seed"].values())
     lost = [e for s in seeds for e in s["lost_runs"]]
     names = seeds[0]["rescued_by"].keys()
-    return {"l20_lost": len(lost),
-            "l20_rescued": {n: sum(s["rescued_by"][n] for s in seeds) for n in names},
-            "l20_last_loss": max(e["at"] for e in lost),
-            "l20_past_30deg": sum(e["max_abs_delta_e_deg"] > 30.0 for e in lost)}
+    return {f"{prefix}_lost": len(lost),
+            f"{prefix}_rescued": {n: sum(s["rescued_by"][n] for s in seeds) for n in names},
+            f"{prefix}_last_loss": max((e["at"] for e in lost), default=float("nan")),
+            f"{prefix}_past_30deg": sum(e["max_abs_delta_e_deg"] > 30.0 for e in lost)}
 
 
 def observer_design_front(results: dict) -> str:
@@ -306,6 +307,7 @@ def observer_design_front(results: dict) -> str:
 
 def all_tables(results: dict) -> dict:
     return {**l20_diagnosis(results),
+            **l20_diagnosis(results, "observer_l20_diagnosis_default", "l20_default"),
             "sil_rates": sil_rates(results), "sil_campaign": sil_campaign(results),
             "sil_campaign_lqr": sil_campaign(results, "sil_campaign_lqr"),
             "tuned_floor": tuned_floor(results), "limit_sensitivity": limit_sensitivity(results),
