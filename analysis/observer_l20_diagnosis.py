@@ -12,6 +12,8 @@ transients), and flies each again with one change at a time:
 * `robust`'s stage gains (k_h 0.5, k_γ 15, k_θ 3, k_Q 25, k_i,h 0.2, k_i,γ 10) with the
   default observers;
 * one stage gain at a time back to `robust`'s value;
+* (``--design default``) the linear rms e_h, e_V under SPEC 9's d_γ, d_Q and the disk
+  margins with k_γ lowered towards `robust`'s (``analysis/observer_design.py``'s measures);
 * a soft start: `robust`'s stage gains for the first ``--soft-start`` seconds (20 s), then
   the default design from that state on (``hfvctl.input_output_response`` on the same
   loop) to ``--soft-horizon`` (120 s): is the loss the start-up transient, or do the
@@ -164,6 +166,24 @@ def main(argv=None) -> int:
             "lost_runs": lost}
         print(seed, json.dumps({k: v for k, v in out["by_seed"][str(seed)].items()
                                 if k != "lost_runs"}), flush=True)
+    if a.design == "default":  # what covering the tail with robust's k_γ costs (linear)
+        sys.path.insert(0, str(ROOT / "analysis"))
+        import observer_design as od
+
+        from hfvctl.blocks.controllers import PRESETS
+        from hfvctl.loop.closedloop import ClosedLoopSpec
+
+        def linear(kw):
+            spec = ClosedLoopSpec(controller="observer", controller_kwargs=kw)
+            rms_h, rms_v, _ = od.noise_rms(spec)
+            _, m_de, m_phi = od.margins(spec)
+            return {"rms_e_h": rms_h, "rms_e_V": rms_v, "disk_margin_delta_e": m_de,
+                    "disk_margin_Phi": m_phi}
+
+        out["k_gamma_trade"] = {f"{k:g}": linear({**design, "k_gamma": k}) for k in
+                                (design["k_gamma"], 18.0, 16.0, ROBUST_GAINS["k_gamma"])}
+        out["robust_linear"] = dict(zip(("rms_e_h", "rms_e_V"), od.noise_rms(
+            ClosedLoopSpec(controller="aatc", design=PRESETS["robust"]))[:2]))
     out["wall_time_s"] = time.perf_counter() - t0
     atomic_write_text(out_path, json.dumps(out, indent=1) + "\n")
     print(out_path)
