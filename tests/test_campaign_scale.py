@@ -506,10 +506,9 @@ def test_campaign_refuses_the_interconnect_backend(tmp_path):
 
 def test_no_figures_and_workers_do_what_they_say(tmp_path):
     base = ["campaign", "--n", "1", "--t-final", "1", "--controllers", "catc"]
-    a = run_cli(base + ["--workers", "1", "--out", str(tmp_path / "a")])  # no process needed
-    b = subprocess.run(_CLI + base + ["--workers", "2", "--no-figures", "--out",
-                                      str(tmp_path / "b")], capture_output=True, text=True,
-                       timeout=300)
+    # in this process: the workers are processes of their own either way
+    a = run_cli(base + ["--workers", "1", "--out", str(tmp_path / "a")])
+    b = run_cli(base + ["--workers", "2", "--no-figures", "--out", str(tmp_path / "b")])
     assert a.returncode == 0 and b.returncode == 0, a.stderr + b.stderr
     assert "(serial)" in a.stdout and "(starting 2 worker processes)" in b.stdout
     assert (tmp_path / "a" / "campaign.png").exists()

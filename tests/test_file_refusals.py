@@ -135,8 +135,9 @@ def test_a_second_writer_is_refused_naming_the_first_and_a_killed_one_leaves_no_
     from clirun import CLI
 
     out = tmp_path / "c"
-    # 40 runs of 200 s, ≈ 6 s: the first is still writing when the second tries
-    args = ["campaign", "--n", "40", "--t-final", "200", "--workers", "1", "--controllers",
+    # 16 runs of 200 s, ≈ 8 s after the lock appears: the first is still writing when the
+    # second (this process: its modules loaded) tries, and the resume is short
+    args = ["campaign", "--n", "16", "--t-final", "200", "--workers", "1", "--controllers",
             "aatc", "--no-figures", "--out", str(out)]
     first = subprocess.Popen(CLI + args, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     lock = out / "store.sqlite.lock"
@@ -153,7 +154,7 @@ def test_a_second_writer_is_refused_naming_the_first_and_a_killed_one_leaves_no_
     # the OS dropped the lock with the process: the same command resumes and finishes
     again = run_cli(args)
     assert again.returncode == 0, again.stderr
-    assert "40/40" in again.stdout or "40/40" in again.stderr
+    assert "16/16" in again.stdout or "16/16" in again.stderr
     assert os.path.exists(out / "summary.json")
 
 
