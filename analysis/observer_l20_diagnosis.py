@@ -1,8 +1,10 @@
-"""Why the observer-based AATC's first design lost vehicles at L = 20 % without disturbances
-(issue 26).
+"""Why the observer-based AATC loses vehicles at L = 20 % without disturbances (issue 26):
+its first design (``--design first``, the default until 2026-12-22) or its default now
+(``--design default``).
 
-`analysis/observer_acceptance.py` found it finishing 182 and 174 of 200 on seeds 4 and 5
-(`robust`: 200 and 199), every loss a divergence within the first 7 s. This script
+`analysis/observer_acceptance.py` found the first design finishing 182 and 174 of 200 on
+seeds 4 and 5 (`robust`: 200 and 199), every loss a divergence within the first 7 s; the
+default finishes 199 and 198 (its three losses within 2.8 s). This script
 takes the same vehicles (hysteresis, design model nominal, no disturbance), finds the
 ones that design loses within ``--t-final`` (30 s: all its losses are start-up
 transients), and flies each again with one change at a time:
