@@ -180,3 +180,30 @@ def test_small_dispersed_campaign_meets_the_campaign_targets(tmp_path):
     assert len(good) >= 19
     mh = [r["max_abs_e_h_after_20s"] for r in rows if r["status"] == "ok"]
     assert np.percentile(mh, 95) <= 2.0
+
+
+@pytest.mark.parametrize("row, meets", [
+    # runs.csv rows are strings, store rows numbers and bools: the same verdicts
+    ({"status": "ok", "e_V_final": "-9.9e-5", "e_h_final": "1e-3", "chattering": "False"}, True),
+    ({"status": "ok", "e_V_final": -9.9e-5, "e_h_final": 1e-3, "chattering": False}, True),
+    ({"status": "ok", "e_V_final": 1.01e-4, "e_h_final": 0.0, "chattering": False}, False),
+    ({"status": "ok", "e_V_final": 0.0, "e_h_final": "-1.0143e-3", "chattering": 0}, False),
+    ({"status": "ok", "e_V_final": 0.0, "e_h_final": 0.0, "chattering": "True"}, False),
+    ({"status": "ok", "e_V_final": 0.0, "e_h_final": 0.0, "chattering": 1}, False),
+    ({"status": "ok", "e_V_final": None, "e_h_final": 0.0, "chattering": False}, False),
+    ({"status": "ok", "e_V_final": "", "e_h_final": "nan", "chattering": False}, False),
+    ({"status": "diverged", "e_V_final": 0.0, "e_h_final": 0.0, "chattering": False}, False),
+])
+def test_the_campaign_targets_are_one_verdict_on_csv_and_store_rows(row, meets):
+    """``robust``'s campaign targets (SPEC: |e_V(200)| ≤ 1e-4 ft/s, |e_h(200)| ≤ 1e-3 ft,
+    finished, no chattering), the one function the acceptance, the design search and the
+    seed replication count with; a missing value is a miss, the bounds are inclusive."""
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "analysis"))
+    try:
+        import robust_preset as rp
+    finally:
+        sys.path.pop(0)
+    assert rp.meets_campaign_targets(row) is meets
