@@ -14,6 +14,14 @@ import pytest
 from scipy.optimize import fsolve
 
 os.environ["MPLBACKEND"] = "Agg"
+# compiled outputs (hfvctl.sim.native) go to this run's own folder, not the user's cache
+if not os.environ.get("HFVCTL_CACHE_DIR"):
+    import atexit
+    import shutil
+    import tempfile
+
+    os.environ["HFVCTL_CACHE_DIR"] = tempfile.mkdtemp(prefix="hfvctl_test_native_")
+    atexit.register(shutil.rmtree, os.environ["HFVCTL_CACHE_DIR"], True)
 
 _TESTS = str(Path(__file__).resolve().parent)
 if _TESTS not in sys.path:

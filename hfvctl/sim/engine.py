@@ -110,27 +110,43 @@ def _mismatch(sys, params, point, err: float, where: str) -> str:
             "hfvctl.sim.tracing.select")
 
 
+_OUTPUTS: dict = {}  # id(traced function) -> [function, virtual machine, native, tried]
 _MAPPED: dict = {}
 
 
-def _mapped_outputs(traced: TracedSystem, n: int, jit: bool):
-    """The outputs over ``n`` samples at once (compiled to machine code with ``jit``)."""
-    key = (id(traced.function), n, jit)
-    # the value holds the function itself, so its id cannot be reused while cached
-    if key not in _MAPPED or _MAPPED[key][0] is not traced.function:
-        from hfvctl.sim.integrate import _jit_build
-        from hfvctl.sim.tracing import casadi_module
+def _output_function(traced: TracedSystem, jit: bool):
+    """The outputs as one CasADi function: machine code once this process runs the
+    structure again (or ``jit``), else CasADi's virtual machine; both give the same bits
+    (:mod:`hfvctl.sim.native`)."""
+    from hfvctl.sim.native import native
+    from hfvctl.sim.tracing import casadi_module
 
+    F = traced.function
+    entry = _OUTPUTS.get(id(F))
+    # the entry holds the function itself, so its id cannot be reused while cached
+    if entry is None or entry[0] is not F:
         ca = casadi_module()
-        F = traced.function
         args = [ca.SX.sym(nm, F.size1_in(i)) for i, nm in enumerate(("t", "x", "u", "p"))]
-        if jit:  # one compiled output function, looped over the samples by CasADi
-            y = _jit_build(lambda o: ca.Function("y", args, [F(*args)[1]], o), {})
-        else:
-            y = ca.Function("y", args, [F(*args)[1]])
+        y = ca.Function("hfvctl_outputs", args, [F(*args)[1]])
+        # a first run loads a library an earlier process built, and builds none itself:
+        # gcc's 0.3-0.6 s pays back only over many runs
+        entry = [F, y, native(y, build=jit) if traced.key is not None else None, jit]
+        if len(_OUTPUTS) > 64:
+            _OUTPUTS.clear()
+        _OUTPUTS[id(F)] = entry
+    elif entry[2] is None and not entry[3] and traced.key is not None:
+        entry[2], entry[3] = native(entry[1], build=True), True
+    return entry[2] if entry[2] is not None else entry[1]
+
+
+def _mapped_outputs(traced: TracedSystem, n: int, jit: bool):
+    """The outputs over ``n`` samples at once."""
+    y = _output_function(traced, jit)
+    key = (id(y), n)
+    if key not in _MAPPED or _MAPPED[key][0] is not y:
         if len(_MAPPED) > 64:
             _MAPPED.clear()
-        _MAPPED[key] = (F, y.map(n))
+        _MAPPED[key] = (y, y.map(n))
     return _MAPPED[key][1]
 
 
@@ -231,6 +247,8 @@ def compiled_run(sys: ct.InputOutputSystem, T: np.ndarray, U: np.ndarray, x0: np
                   stacklevel + 1)
         return None
     check_s += time.perf_counter() - started
+    entry = _OUTPUTS.get(id(traced.function))
     stats = {**integ.stats, "trace_check": max(err, err_run), "checked_samples": len(points) + 1,
-             "check_s": check_s, "outputs_s": outputs_s}
+             "check_s": check_s, "outputs_s": outputs_s,
+             "outputs_native": entry is not None and entry[2] is not None}
     return EngineRun(integ, y, traced, stats)

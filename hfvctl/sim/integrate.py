@@ -658,8 +658,8 @@ def _jit_build(make, opts: dict):
     try:
         os.chdir(folder)  # casadi writes the generated source into the working directory
         return make({**opts, "jit": True, "compiler": "shell", "jit_cleanup": False,
-                     "jit_options": {"flags": ["-O2"], "directory": folder + os.sep,
-                                                   "cleanup": False}})
+                     "jit_options": {"flags": ["-O2", "-ffp-contract=off"],
+                                     "directory": folder + os.sep, "cleanup": False}})
     finally:
         os.chdir(cwd)
 
@@ -765,10 +765,11 @@ def _integrate_cvodes(problem: CompiledProblem, x0, t_eval, settings, method, at
                 stats["rhs_calls"] += int(st.get("nfevals", 0))
                 stats["jacobians"] += int(st.get("nlinsetups", 0))
                 stats["steps"] += int(st.get("nsteps", 0))
-                # outside the envelope the state is frozen, so a chunk that left it ends
-                # outside: only then are its samples scanned for the first one outside
-                if not (np.isfinite(Z).all() and (env is None or _inside(
-                        Z[-1] * scale, env, problem.envelope_bounds))):
+                # outside the envelope (or on NaN) the state is frozen, so a chunk that
+                # left it ends outside: only then are its samples scanned for the first one
+                # outside; without an envelope every sample is tested for finiteness
+                if not (_last_inside(Z[-1], scale, env, problem.envelope_bounds)
+                        if env is not None else np.isfinite(Z).all()):
                     X = Z * scale
                     bad = ~np.isfinite(X).all(axis=1)
                     if env is not None:
@@ -798,6 +799,20 @@ def _integrate_cvodes(problem: CompiledProblem, x0, t_eval, settings, method, at
     if k_done:
         xs[:, 0] = x0  # exactly the initial state, not its scaled round trip
     return Integration(t_eval[:k_done].copy(), xs, status, message, event, stats)
+
+
+def _last_inside(z, scale, env, bounds) -> bool:
+    """The scaled state ``z`` finite and inside the envelope (a chunk's last sample).
+
+    Python floats: once per chunk, numpy's per-call overhead is the cost.
+    """
+    if not math.isfinite(float(np.dot(z, z))):  # any NaN or inf (or |z| near overflow)
+        return False
+    iV, ih, ig, it = env
+    alpha_max, V_min, V_max, h_min, h_max = bounds
+    V, h = float(z[iV]) * scale[iV], float(z[ih]) * scale[ih]
+    alpha = float(z[it]) * scale[it] - float(z[ig]) * scale[ig]
+    return abs(alpha) <= alpha_max and V_min <= V <= V_max and h_min <= h <= h_max
 
 
 def _inside(x, env, bounds) -> bool | np.ndarray:

@@ -1194,6 +1194,22 @@ def _mapped(traced: TracedSystem, n: int):
     return _COMPARE_MAPS[key][1]
 
 
+def _call_mapped(fn, *columns: np.ndarray) -> list[np.ndarray]:
+    """``fn`` (a CasADi map over points, one column a point) on numpy arrays through
+    CasADi's buffers: converting to and from ``DM`` element by element costs more than
+    the evaluation."""
+    n = columns[0].shape[1]
+    args = [np.ascontiguousarray(c.T) for c in columns]  # column-major = the transposes
+    out = [np.empty((n, fn.size1_out(i))) for i in range(fn.n_out())]
+    buf, evaluate = fn.buffer()
+    for i, a in enumerate(args):
+        buf.set_arg(i, memoryview(a))
+    for i, o in enumerate(out):
+        buf.set_res(i, memoryview(o))
+    evaluate()
+    return [o.T for o in out]
+
+
 def compare(traced: TracedSystem, sys, points, params: dict | None = None,
             p: np.ndarray | None = None) -> float:
     """Largest difference of the traced ẋ, y from ``sys.dynamics`` / ``sys.output`` over
@@ -1220,14 +1236,15 @@ def compare(traced: TracedSystem, sys, points, params: dict | None = None,
         if traced.nstates else np.zeros((0, n))
     us = np.column_stack([np.asarray(u, dtype=float).ravel() for _, _, u in points]) \
         if len(traced.input_labels) else np.zeros((0, n))
-    res = _mapped(traced, n)(ts.reshape(1, -1), xs, us, np.tile(p.reshape(-1, 1), (1, n)))
-    D, Y = res[0].full(), res[1].full()
+    res = _call_mapped(_mapped(traced, n), ts.reshape(1, -1), xs, us,
+                       np.broadcast_to(p.reshape(-1, 1), (p.size, n)))
+    D, Y = res[0], res[1]
     one_pass = traced.signals is not None and _plain_interconnection(sys)
     refs = []
     with np.errstate(all="ignore"):
         try:
             if one_pass:
-                S = res[2].full()
+                S = res[2]
                 sys._update_params(params)
                 for k, (t, _, _) in enumerate(points):
                     refs.append(_one_pass(sys, t, xs[:, k], us[:, k], S[:, k]))
