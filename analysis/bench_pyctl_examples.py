@@ -89,7 +89,8 @@ def _case_row(make, repeats: int) -> dict | None:
 
 def _hfv_profile(repeats: int) -> dict:
     """A warm 200 s hysteresis run: its wall time, CVODES' share (timed around each CasADi
-    call, ``solver_stats['cvodes_s']``) and the profile's largest entries outside it."""
+    call, ``solver_stats['cvodes_s']``), whether its outputs ran as machine code
+    (:mod:`hfvctl.sim.native`) and the profile's largest entries outside it."""
     from hfvctl.sim.scenarios import Scenario, run
 
     sc = Scenario(case="hysteresis", t_final=200.0)
@@ -111,6 +112,8 @@ def _hfv_profile(repeats: int) -> dict:
     prof.disable()
     top = sorted(pstats.Stats(prof).stats.items(), key=lambda kv: -kv[1][3])[:25]
     return {"warm_run_s": statistics.median(totals),
+            "outputs_native": bool(r.solver_stats.get("outputs_native")),
+            "steps": r.solver_stats.get("steps"),
             "outside_cvodes_share": statistics.median(shares),
             "trace_check_share": statistics.median(checks),
             "outputs_share": statistics.median(outputs),
