@@ -60,6 +60,34 @@ def test_each_external_input_of_a_custom_loop_moves_the_output_it_should(control
             assert target in out
 
 
+def _servo(tau: float):
+    """A first-order servo whose rate is an array its function closes over."""
+    import control as ct
+
+    rate = np.array([1.0 / tau])
+    block = ct.nlsys(lambda t, x, u, p: rate * (u - x), lambda t, x, u, p: x,
+                     inputs=["delta_e_cmd"], outputs=["delta_e"], states=["x"], name="servo")
+    return block, rate
+
+
+def test_a_block_changed_in_place_after_a_run_never_stands_in_for_a_new_one():
+    # run() reuses the interconnection of an earlier run with the same signal names: it must
+    # hold this run's blocks, not the earlier run's (which the user may have changed since)
+    first, rate = _servo(0.05)
+    before = run(Scenario(t_final=10.0, actuator_blocks={"delta_e": first}))
+    rate[0] = 1.0 / 0.5                  # the first block, now ten times slower
+    slow = run(Scenario(t_final=10.0, actuator_blocks={"delta_e": first}))
+    fresh, _ = _servo(0.05)              # a new block equal to the first as it was
+    after = run(Scenario(t_final=10.0, actuator_blocks={"delta_e": fresh}))
+    assert before.backend == slow.backend == after.backend == "compiled"
+    assert before.ok and slow.ok and after.ok
+    moved = np.max(np.abs(slow["delta_e"] - before["delta_e"]))
+    assert moved > 1e-4                  # the change in place is seen...
+    # ...and the new block runs as itself: the same loop, function and bits as the first run
+    np.testing.assert_array_equal(after["delta_e"], before["delta_e"])
+    np.testing.assert_array_equal(after["h"], before["h"])
+
+
 def test_your_own_actuator_block_runs_and_is_used():
     sc = Scenario(t_final=5.0, actuator_blocks={"delta_e": "userblocks.blocks:lagged_actuator"})
     r = run(sc)

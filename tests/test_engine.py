@@ -184,6 +184,97 @@ def test_a_complex_parameter_is_hashed_not_a_reason_to_trace_every_time():
                                       params=dict(poles)))
 
 
+class _Gain:
+    """An object of the user's own: the structure key cannot see into it."""
+
+    def __init__(self, k: float):
+        self.k = k
+
+
+def test_an_object_changed_in_place_between_calls_is_traced_again_not_run_as_it_was():
+    gain = _Gain(2.0)
+    # x0 = 0: the changed term is inactive at the initial state itself
+    lag = ct.nlsys(lambda t, x, u, p: -gain.k * x + u, lambda t, x, u, p: x,
+                   states=1, inputs=1, outputs=1, name="lag")
+    assert structure_key(lag) is None
+    T = np.linspace(0.0, 5.0, 101)
+    first, msgs = _ours(lag, T, 1.0)
+    assert not msgs and first.solver_stats["engine"] == "casadi-cvodes"
+    gain.k = 5.0
+    again, msgs = _ours(lag, T, 1.0)
+    # compiled again (traced anew), with no warning, and python-control's answer for k = 5
+    assert not msgs and again.solver_stats["engine"] == "casadi-cvodes"
+    _assert_agrees(again, _reference(lag, T, 1.0))
+    # y(5) = (1 - exp(-5 k)) / k by hand: 0.5 and 0.2 apart, the solver at rtol 1e-10
+    for resp, k in ((first, 2.0), (again, 5.0)):
+        assert abs(resp.outputs[-1] - (1.0 - math.exp(-5.0 * k)) / k) < 1e-8
+
+
+def test_a_helper_function_redefined_under_its_name_is_a_new_structure():
+    # a notebook's globals: the block calls a module-level helper by name, and the cell that
+    # defines the helper is run again with another gain
+    cell = "def helper(x):\n    return {k} * x\n"
+    ns: dict = {}
+    exec(cell.format(k=2.0), ns)
+    exec("def rhs(t, x, u, p):\n    return -helper(x) + u\n", ns)
+    lag = ct.nlsys(ns["rhs"], lambda t, x, u, p: x, states=1, inputs=1, outputs=1, name="lag")
+    T = np.linspace(0.0, 5.0, 101)
+    key = structure_key(lag)
+    first, msgs = _ours(lag, T, 1.0)
+    assert not msgs and first.solver_stats["engine"] == "casadi-cvodes"
+    exec(cell.format(k=5.0), ns)
+    assert structure_key(lag) not in (None, key)
+    again, msgs = _ours(lag, T, 1.0)
+    assert not msgs and again.solver_stats["engine"] == "casadi-cvodes"
+    for resp, k in ((first, 2.0), (again, 5.0)):  # by hand, as above
+        assert abs(resp.outputs[-1] - (1.0 - math.exp(-5.0 * k)) / k) < 1e-8
+
+
+def test_a_class_redefined_under_its_name_is_a_new_structure_even_where_the_checks_are_blind():
+    # a notebook cell defining a class, run again: the new method adds a term that is zero at
+    # every sample the engine checks (t = 0, 0.5, ..., 5), so only the key can tell
+    ns: dict = {"np": np, "__name__": "__main__"}  # what a notebook's globals hold
+    exec("class Model:\n    def rate(self, t):\n        return 2.0 + 0.0 * t\n", ns)
+    exec("def rhs(t, x, u, p):\n    return -Model().rate(t) * x + u\n", ns)
+    lag = ct.nlsys(ns["rhs"], lambda t, x, u, p: x, states=1, inputs=1, outputs=1, name="lag")
+    T = np.linspace(0.0, 5.0, 101)
+    key = structure_key(lag)
+    first, msgs = _ours(lag, T, 1.0)
+    assert not msgs and first.solver_stats["engine"] == "casadi-cvodes"
+    exec("class Model:\n    def rate(self, t):\n        return 2.0 + 100.0 * np.maximum("
+         "0.0, t - 4.05) * np.maximum(0.0, 4.45 - t)\n", ns)
+    assert structure_key(lag) not in (None, key)
+    again, msgs = _ours(lag, T, 1.0)
+    assert not msgs and again.solver_stats["engine"] == "casadi-cvodes"
+    ref = _reference(lag, T, 1.0)
+    _assert_agrees(again, ref)
+    assert np.max(np.abs(ref.outputs - first.outputs)) > 0.05  # the bump is seen by far
+
+
+def test_a_module_reloaded_with_another_function_is_traced_again(tmp_path, monkeypatch):
+    # a function reached as a module's attribute is not in the structure key: the checks see
+    # the kept trace disagree, and the system is traced again instead of falling back
+    import importlib
+
+    source = tmp_path / "lagmodule_for_reload.py"
+    source.write_text("def helper(x):\n    return 2.0 * x\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    mod = importlib.import_module("lagmodule_for_reload")
+    lag = ct.nlsys(lambda t, x, u, p: -mod.helper(x) + u, lambda t, x, u, p: x,
+                   states=1, inputs=1, outputs=1, name="lag")
+    T = np.linspace(0.0, 5.0, 101)
+    key = structure_key(lag)
+    first, msgs = _ours(lag, T, 1.0)
+    assert not msgs and first.solver_stats["engine"] == "casadi-cvodes"
+    source.write_text("def helper(x):\n    return 5.0 * x  # reloaded\n")
+    importlib.reload(mod)
+    assert structure_key(lag) == key      # what the key cannot see...
+    again, msgs = _ours(lag, T, 1.0)
+    assert not msgs and again.solver_stats["engine"] == "casadi-cvodes"
+    for resp, k in ((first, 2.0), (again, 5.0)):  # ...the answer still sees, by hand
+        assert abs(resp.outputs[-1] - (1.0 - math.exp(-5.0 * k)) / k) < 1e-8
+
+
 # --------------------------------------------------------------------------- no silent wrong answer
 
 

@@ -40,6 +40,7 @@ from hfvctl.sim.tracing import (
     UntraceableBlock,
     UntraceableWarning,
     compare,
+    forget_trace,
     nearby_points,
     trace,
 )
@@ -215,33 +216,43 @@ def compiled_run(sys: ct.InputOutputSystem, T: np.ndarray, U: np.ndarray, x0: np
         its trace disagrees with python-control: the caller then runs python-control's path.
     """
     T, U = np.asarray(T, dtype=float), np.asarray(U, dtype=float)
-    try:
-        traced = trace(sys, params=params)
-        p = traced.parameter_values(sys, params)
-    except UntraceableBlock as exc:
-        _fallback(sys, str(exc), stacklevel + 1)
-        return None
-    started = time.perf_counter()
-    first = nearby_points(float(t_eval[0]), x0, interpolate_inputs(T, U, float(t_eval[0])))
-    err = compare(traced, sys, first, params, p)
-    check_s = time.perf_counter() - started
-    if not err <= COMPARE_TOL:
-        _fallback(sys, _mismatch(sys, params, first[0], err, "at the initial state"),
-                  stacklevel + 1)
-        return None
-    indices, bounds = envelope if envelope is not None else (None, None)
-    problem = CompiledProblem(traced, p, T, U, indices, bounds, jit)
-    integ = integrate(problem, x0, t_eval, settings, atol=atol, progress=progress)
-    started = time.perf_counter()
-    y = traced_outputs(problem, integ.t, integ.x)
-    outputs_s = time.perf_counter() - started
-    started = time.perf_counter()
-    samples = _check_samples(integ.t.size) if integ.t.size else np.zeros(0, int)
-    # sample 0 is the initial state, compared before the run at these parameter values
-    points = [(float(integ.t[k]), integ.x[:, k], interpolate_inputs(T, U, float(integ.t[k])))
-              for k in samples if k > 0 and np.all(np.isfinite(integ.x[:, k]))]
-    err_run = compare(traced, sys, points, params, p)
-    if not err_run <= COMPARE_TOL:
+    # a kept trace may be of the system as it was (what its structure key cannot see changed
+    # since): a disagreement traces it once more before falling back
+    for retraced in (False, True):
+        try:
+            traced = trace(sys, params=params)
+            p = traced.parameter_values(sys, params)
+        except UntraceableBlock as exc:
+            _fallback(sys, str(exc), stacklevel + 1)
+            return None
+        started = time.perf_counter()
+        first = nearby_points(float(t_eval[0]), x0,
+                              interpolate_inputs(T, U, float(t_eval[0])))
+        err = compare(traced, sys, first, params, p)
+        check_s = time.perf_counter() - started
+        if not err <= COMPARE_TOL:
+            if not retraced and forget_trace(sys, params):
+                continue
+            _fallback(sys, _mismatch(sys, params, first[0], err, "at the initial state"),
+                      stacklevel + 1)
+            return None
+        indices, bounds = envelope if envelope is not None else (None, None)
+        problem = CompiledProblem(traced, p, T, U, indices, bounds, jit)
+        integ = integrate(problem, x0, t_eval, settings, atol=atol, progress=progress)
+        started = time.perf_counter()
+        y = traced_outputs(problem, integ.t, integ.x)
+        outputs_s = time.perf_counter() - started
+        started = time.perf_counter()
+        samples = _check_samples(integ.t.size) if integ.t.size else np.zeros(0, int)
+        # sample 0 is the initial state, compared before the run at these parameter values
+        points = [(float(integ.t[k]), integ.x[:, k],
+                   interpolate_inputs(T, U, float(integ.t[k])))
+                  for k in samples if k > 0 and np.all(np.isfinite(integ.x[:, k]))]
+        err_run = compare(traced, sys, points, params, p)
+        if err_run <= COMPARE_TOL:
+            break
+        if not retraced and forget_trace(sys, params):
+            continue
         worst = max(points, key=lambda pt: compare(traced, sys, [pt], params, p))
         _fallback(sys, _mismatch(sys, params, worst, err_run, "along the run"),
                   stacklevel + 1)

@@ -673,13 +673,16 @@ def _integrator(problem, tau, settings, method, scale, abstol, jit, constant):
     key = (problem.traced.key, _grid_key(tau), settings, method, scale.tobytes(), abstol,
            problem.envelope_indices, problem.envelope_bounds, inputs, jit)
     cache = _INTEGRATORS if constant else _BAKED
-    if problem.traced.key is not None and key in cache:
-        return cache[key]
+    function = problem.traced.function
+    # the key names a structure; the function it was built from must be this run's too (a
+    # system traced again under its key, hfvctl.sim.tracing.forget_trace, is another one)
+    if problem.traced.key is not None and key in cache and cache[key][0] is function:
+        return cache[key][1]
     F = _build_integrator(problem, tau, settings, method, scale, abstol, constant, jit)
     if problem.traced.key is not None:
         if len(cache) > (256 if constant else 8):
             cache.pop(next(iter(cache)))
-        cache[key] = F
+        cache[key] = (function, F)
     return F
 
 

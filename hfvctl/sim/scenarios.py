@@ -30,6 +30,7 @@ Examples
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import math
 import time
@@ -438,31 +439,52 @@ def run(scenario: Scenario, backend: str = "compiled",
 _LOOPS: dict = {}
 
 
+def _wiring_key(blocks: list, wiring: dict) -> tuple | None:
+    """What ``interconnect(blocks, **wiring)``'s maps are made of: each block's kind, name,
+    signal names and time base, and the wiring; ``None`` if a block is not a system."""
+    parts = []
+    for b in blocks:
+        if not isinstance(b, ct.InputOutputSystem):
+            return None
+        parts.append((type(b), b.name, tuple(b.input_labels), tuple(b.output_labels),
+                      tuple(b.state_labels), b.dt))
+    try:
+        return tuple(parts), repr(sorted(wiring.items()))
+    except TypeError:  # an unorderable wiring: build it every run
+        return None
+
+
 def _loop(spec: ClosedLoopSpec) -> tuple[ct.InterconnectedSystem, dict | None]:
-    """The loop of ``spec`` as python-control means it: a system and call-time params.
+    """The loop of ``spec``: ``interconnect(spec.blocks())`` as python-control builds it,
+    and the call's params (none: the loop's own, merged from its blocks).
 
-    ``interconnect`` costs ≈ 10 ms a run. Blocks of the same structure as an earlier run's
-    (:func:`hfvctl.sim.tracing.structure_key`: the same code, constants and names; other
-    parameter values only) give the same interconnection, so that one is reused with this
-    run's blocks' params as the call's params: python-control gives every block each key of
-    the call, so every block sees this run's values (``_update_params``).
+    ``interconnect`` costs ≈ 10 ms a run. Its connection maps depend on the blocks' names
+    and signals and the wiring only, so a loop built for the same names is copied with
+    this run's blocks in its place and their merged params as its own (what
+    ``interconnect`` gives). The blocks are always this run's: a block changed in place
+    after an earlier run never stands in for a new one (the trace fingerprints them).
     """
-    from hfvctl.sim.tracing import structure_key
-
     blocks, wiring = spec.blocks()
-    keys = tuple(structure_key(b) for b in blocks)
-    key = None if None in keys else (keys, repr(sorted(wiring.items())))
-    if key not in _LOOPS:
+    key = _wiring_key(blocks, wiring)
+    cached = _LOOPS.get(key) if key is not None else None
+    if cached is None:
         loop = ct.interconnect(blocks, name="closed_loop", **wiring)  # what spec.build() does
-        if key is None:
-            return loop, None
-        if len(_LOOPS) > 32:
-            _LOOPS.pop(next(iter(_LOOPS)))
-        _LOOPS[key] = loop
+        # python-control kept each block as given (no copy of a duplicate, no conversion)
+        # and evaluates them one by one (not a linear system of the blocks' matrices)
+        if (key is not None and type(loop) is ct.InterconnectedSystem
+                and len(loop.syslist) == len(blocks)
+                and all(a is b for a, b in zip(loop.syslist, blocks))):
+            if len(_LOOPS) > 32:
+                _LOOPS.pop(next(iter(_LOOPS)))
+            _LOOPS[key] = loop
+        return loop, None
+    loop = copy.copy(cached)
+    loop.syslist = list(blocks)
     params: dict = {}
     for b in blocks:  # interconnect's own merge
         params = params | b.params
-    return _LOOPS[key], params
+    loop.params, loop._current_params = params, dict(params)
+    return loop, None
 
 
 def _no_trim(scenario: Scenario, backend: str, reason: str, start: float) -> SimulationResult:

@@ -64,6 +64,7 @@ import hashlib
 import linecache
 import math
 import re
+import sys as _interpreter
 import threading
 import traceback
 import types
@@ -77,7 +78,7 @@ import numpy as np
 
 __all__ = ["TracedSystem", "UntraceableBlock", "UntraceableSystem", "UntraceableWarning",
            "trace", "parameter_values", "structure_key", "check_traceable", "select",
-           "lookup_table", "LookupTable", "compare", "casadi_module"]
+           "lookup_table", "LookupTable", "compare", "casadi_module", "forget_trace"]
 
 
 def casadi_module():
@@ -460,15 +461,17 @@ def _fingerprint(obj, h, seen: set, depth: int = 0) -> None:
             except ValueError:  # an empty cell
                 value = None
             _fingerprint(value, h, seen, depth + 1)
-        # module globals the code reads (a table or gain defined at module level)
+        # module globals the code reads: a table or gain defined at module level, and the
+        # functions it calls (a notebook cell run again redefines a helper under its name)
         for name in _global_names(obj.__code__):
             if name in obj.__globals__:
                 value = obj.__globals__[name]
-                if not isinstance(value, (types.ModuleType, type, types.FunctionType,
-                                          types.BuiltinFunctionType)):
+                if not isinstance(value, (types.ModuleType, types.BuiltinFunctionType)):
                     h.update(name.encode())
                     _fingerprint(value, h, seen, depth + 1)
-    elif isinstance(obj, (types.BuiltinFunctionType, np.ufunc, types.ModuleType, type)):
+    elif isinstance(obj, type):
+        _class_fingerprint(obj, h, seen, depth)
+    elif isinstance(obj, (types.BuiltinFunctionType, np.ufunc, types.ModuleType)):
         h.update(repr(obj).encode())
     elif isinstance(obj, types.MethodType):
         _fingerprint(obj.__func__, h, seen, depth + 1)
@@ -476,7 +479,7 @@ def _fingerprint(obj, h, seen: set, depth: int = 0) -> None:
     elif isinstance(obj, ct.InputOutputSystem):
         _system_fingerprint(obj, h, seen, depth + 1)
     elif is_dataclass(obj):
-        h.update(type(obj).__qualname__.encode())
+        _class_fingerprint(type(obj), h, seen, depth)  # its methods too: a cell run again
         for f in fields(obj):
             _fingerprint(getattr(obj, f.name), h, seen, depth + 1)
     elif hasattr(obj, "__dict__") and type(obj).__module__.startswith("hfvctl"):
@@ -484,6 +487,34 @@ def _fingerprint(obj, h, seen: set, depth: int = 0) -> None:
         _fingerprint(vars(obj), h, seen, depth + 1)
     else:
         raise _NoKey  # an object we cannot see into: no sharing, trace it for itself
+
+
+#: Top-level packages whose classes change only with a new process: named, not read.
+_LIBRARIES = frozenset({"numpy", "scipy", "casadi", "control", "hfvctl"}) | frozenset(
+    getattr(_interpreter, "stdlib_module_names", ()))
+
+
+def _class_fingerprint(cls: type, h, seen: set, depth: int) -> None:
+    """A class by name and, for a class of your own, the functions it defines (its own and
+    its bases'): a class redefined under its name is another class."""
+    h.update(f"{cls.__module__}.{cls.__qualname__}".encode())
+    if str(cls.__module__).split(".")[0] in _LIBRARIES:
+        return
+    if id(cls) in seen:
+        h.update(b"<recursion>")
+        return
+    seen.add(id(cls))
+    for base in cls.__mro__:
+        if base is object or str(base.__module__).split(".")[0] in _LIBRARIES:
+            continue
+        for name, member in sorted(vars(base).items()):
+            if isinstance(member, (staticmethod, classmethod)):
+                member = member.__func__
+            elif isinstance(member, property):
+                member = member.fget
+            if isinstance(member, types.FunctionType):
+                h.update(name.encode())
+                _fingerprint(member, h, seen, depth + 1)
 
 
 def _global_names(code: types.CodeType) -> set:
@@ -1135,6 +1166,27 @@ def trace(sys: ct.InputOutputSystem, params: dict | None = None,
         traced = dataclasses.replace(traced, key=f"object-{uuid.uuid4().hex}")
         _BY_OBJECT[by_object] = (weakref.ref(sys), traced)
     return traced
+
+
+def forget_trace(sys: ct.InputOutputSystem, params: dict | None = None) -> bool:
+    """Drop the trace kept for ``sys`` (called with ``params``), so that the next
+    :func:`trace` traces it again; ``True`` if one was kept.
+
+    The engine calls it when a kept trace disagrees with the system: what the structure
+    key cannot see may have changed since it was traced (an object of your own changed in
+    place, ``gain.k = 5.0``; a function reached as a module's attribute after
+    ``importlib.reload``), which only a new trace can tell.
+    """
+    sys = _as_system(sys)
+    key = structure_key(sys, params)
+    if key is not None:
+        return _TRACED.pop(key, None) is not None
+    by_object = (id(sys), tuple(sorted(map(str, params or {}))))
+    entry = _BY_OBJECT.get(by_object)
+    if entry is None or entry[0]() is not sys:
+        return False
+    del _BY_OBJECT[by_object]
+    return True
 
 
 def check_traceable(sys: ct.InputOutputSystem,
