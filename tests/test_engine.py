@@ -184,6 +184,27 @@ def test_a_complex_parameter_is_hashed_not_a_reason_to_trace_every_time():
                                       params=dict(poles)))
 
 
+# --------------------------------------------------------------------------- changed between calls
+# a first-order lag ẏ = -k y + u stepped from 0: y(5) = (1 - exp(-5 k)) / k by hand, and each
+# test changes k in a way the structure key sees or does not see
+
+
+def _lag(rhs) -> ct.NonlinearIOSystem:
+    return ct.nlsys(rhs, lambda t, x, u, p: x, states=1, inputs=1, outputs=1, name="lag")
+
+
+def _compiled_step(lag):
+    """The lag's unit-step response on [0, 5] s, which must run compiled, without a warning."""
+    resp, msgs = _ours(lag, np.linspace(0.0, 5.0, 101), 1.0)
+    assert not msgs and resp.solver_stats["engine"] == "casadi-cvodes"
+    return resp
+
+
+def _assert_the_lag(resp, k: float) -> None:
+    # rtol 1e-10: 1e-8 is far below the 0.3 between k = 2 and k = 5
+    assert abs(resp.outputs[-1] - (1.0 - math.exp(-5.0 * k)) / k) < 1e-8
+
+
 class _Gain:
     """An object of the user's own: the structure key cannot see into it."""
 
@@ -194,20 +215,14 @@ class _Gain:
 def test_an_object_changed_in_place_between_calls_is_traced_again_not_run_as_it_was():
     gain = _Gain(2.0)
     # x0 = 0: the changed term is inactive at the initial state itself
-    lag = ct.nlsys(lambda t, x, u, p: -gain.k * x + u, lambda t, x, u, p: x,
-                   states=1, inputs=1, outputs=1, name="lag")
+    lag = _lag(lambda t, x, u, p: -gain.k * x + u)
     assert structure_key(lag) is None
-    T = np.linspace(0.0, 5.0, 101)
-    first, msgs = _ours(lag, T, 1.0)
-    assert not msgs and first.solver_stats["engine"] == "casadi-cvodes"
+    first = _compiled_step(lag)
     gain.k = 5.0
-    again, msgs = _ours(lag, T, 1.0)
-    # compiled again (traced anew), with no warning, and python-control's answer for k = 5
-    assert not msgs and again.solver_stats["engine"] == "casadi-cvodes"
-    _assert_agrees(again, _reference(lag, T, 1.0))
-    # y(5) = (1 - exp(-5 k)) / k by hand: 0.5 and 0.2 apart, the solver at rtol 1e-10
-    for resp, k in ((first, 2.0), (again, 5.0)):
-        assert abs(resp.outputs[-1] - (1.0 - math.exp(-5.0 * k)) / k) < 1e-8
+    again = _compiled_step(lag)  # traced anew, not python-control with a warning
+    _assert_agrees(again, _reference(lag, np.linspace(0.0, 5.0, 101), 1.0))
+    _assert_the_lag(first, 2.0)
+    _assert_the_lag(again, 5.0)
 
 
 def test_a_helper_function_redefined_under_its_name_is_a_new_structure():
@@ -217,17 +232,13 @@ def test_a_helper_function_redefined_under_its_name_is_a_new_structure():
     ns: dict = {}
     exec(cell.format(k=2.0), ns)
     exec("def rhs(t, x, u, p):\n    return -helper(x) + u\n", ns)
-    lag = ct.nlsys(ns["rhs"], lambda t, x, u, p: x, states=1, inputs=1, outputs=1, name="lag")
-    T = np.linspace(0.0, 5.0, 101)
+    lag = _lag(ns["rhs"])
     key = structure_key(lag)
-    first, msgs = _ours(lag, T, 1.0)
-    assert not msgs and first.solver_stats["engine"] == "casadi-cvodes"
+    first = _compiled_step(lag)
     exec(cell.format(k=5.0), ns)
     assert structure_key(lag) not in (None, key)
-    again, msgs = _ours(lag, T, 1.0)
-    assert not msgs and again.solver_stats["engine"] == "casadi-cvodes"
-    for resp, k in ((first, 2.0), (again, 5.0)):  # by hand, as above
-        assert abs(resp.outputs[-1] - (1.0 - math.exp(-5.0 * k)) / k) < 1e-8
+    _assert_the_lag(first, 2.0)
+    _assert_the_lag(_compiled_step(lag), 5.0)
 
 
 def test_a_class_redefined_under_its_name_is_a_new_structure_even_where_the_checks_are_blind():
@@ -236,43 +247,39 @@ def test_a_class_redefined_under_its_name_is_a_new_structure_even_where_the_chec
     ns: dict = {"np": np, "__name__": "__main__"}  # what a notebook's globals hold
     exec("class Model:\n    def rate(self, t):\n        return 2.0 + 0.0 * t\n", ns)
     exec("def rhs(t, x, u, p):\n    return -Model().rate(t) * x + u\n", ns)
-    lag = ct.nlsys(ns["rhs"], lambda t, x, u, p: x, states=1, inputs=1, outputs=1, name="lag")
-    T = np.linspace(0.0, 5.0, 101)
+    lag = _lag(ns["rhs"])
     key = structure_key(lag)
-    first, msgs = _ours(lag, T, 1.0)
-    assert not msgs and first.solver_stats["engine"] == "casadi-cvodes"
+    first = _compiled_step(lag)
     exec("class Model:\n    def rate(self, t):\n        return 2.0 + 100.0 * np.maximum("
          "0.0, t - 4.05) * np.maximum(0.0, 4.45 - t)\n", ns)
     assert structure_key(lag) not in (None, key)
-    again, msgs = _ours(lag, T, 1.0)
-    assert not msgs and again.solver_stats["engine"] == "casadi-cvodes"
-    ref = _reference(lag, T, 1.0)
+    again = _compiled_step(lag)
+    ref = _reference(lag, np.linspace(0.0, 5.0, 101), 1.0)
     _assert_agrees(again, ref)
     assert np.max(np.abs(ref.outputs - first.outputs)) > 0.05  # the bump is seen by far
 
 
-def test_a_module_reloaded_with_another_function_is_traced_again(tmp_path, monkeypatch):
-    # a function reached as a module's attribute is not in the structure key: the checks see
-    # the kept trace disagree, and the system is traced again instead of falling back
+@pytest.mark.parametrize("read", ["attribute", "getattr"])
+def test_a_module_reloaded_with_another_function_is_traced_again(read, tmp_path, monkeypatch):
+    # mod.helper is in the structure key; getattr(mod, name) is not (the name is a string):
+    # then the checks see the kept trace disagree, the system is traced again under its key,
+    # and integrators are kept per traced function, so the old one's is not reused
     import importlib
 
-    source = tmp_path / "lagmodule_for_reload.py"
+    source = tmp_path / f"lagmodule_{read}.py"
     source.write_text("def helper(x):\n    return 2.0 * x\n")
     monkeypatch.syspath_prepend(str(tmp_path))
-    mod = importlib.import_module("lagmodule_for_reload")
-    lag = ct.nlsys(lambda t, x, u, p: -mod.helper(x) + u, lambda t, x, u, p: x,
-                   states=1, inputs=1, outputs=1, name="lag")
-    T = np.linspace(0.0, 5.0, 101)
+    mod = importlib.import_module(f"lagmodule_{read}")
+    name = "helper"
+    lag = _lag((lambda t, x, u, p: -mod.helper(x) + u) if read == "attribute"
+               else (lambda t, x, u, p: -getattr(mod, name)(x) + u))
     key = structure_key(lag)
-    first, msgs = _ours(lag, T, 1.0)
-    assert not msgs and first.solver_stats["engine"] == "casadi-cvodes"
+    first = _compiled_step(lag)
     source.write_text("def helper(x):\n    return 5.0 * x  # reloaded\n")
     importlib.reload(mod)
-    assert structure_key(lag) == key      # what the key cannot see...
-    again, msgs = _ours(lag, T, 1.0)
-    assert not msgs and again.solver_stats["engine"] == "casadi-cvodes"
-    for resp, k in ((first, 2.0), (again, 5.0)):  # ...the answer still sees, by hand
-        assert abs(resp.outputs[-1] - (1.0 - math.exp(-5.0 * k)) / k) < 1e-8
+    assert (structure_key(lag) == key) == (read == "getattr")
+    _assert_the_lag(first, 2.0)
+    _assert_the_lag(_compiled_step(lag), 5.0)
 
 
 # --------------------------------------------------------------------------- no silent wrong answer

@@ -455,19 +455,26 @@ def _fingerprint(obj, h, seen: set, depth: int = 0) -> None:
         _code(obj.__code__, h)
         _fingerprint(obj.__defaults__, h, seen, depth + 1)
         _fingerprint(obj.__kwdefaults__, h, seen, depth + 1)
+        names = _global_names(obj.__code__)
         for cell in obj.__closure__ or ():
             try:
                 value = cell.cell_contents
             except ValueError:  # an empty cell
                 value = None
-            _fingerprint(value, h, seen, depth + 1)
-        # module globals the code reads: a table or gain defined at module level, and the
-        # functions it calls (a notebook cell run again redefines a helper under its name)
-        for name in _global_names(obj.__code__):
+            if isinstance(value, types.ModuleType):
+                _module_members(value, names, h, seen, depth)
+            else:
+                _fingerprint(value, h, seen, depth + 1)
+        # module globals the code reads: a table or gain defined at module level, the
+        # functions it calls (a notebook cell run again redefines a helper under its name),
+        # and what it reads of a module of your own
+        for name in sorted(names):
             if name in obj.__globals__:
                 value = obj.__globals__[name]
-                if not isinstance(value, (types.ModuleType, types.BuiltinFunctionType)):
-                    h.update(name.encode())
+                h.update(name.encode())
+                if isinstance(value, types.ModuleType):
+                    _module_members(value, names, h, seen, depth)
+                elif not isinstance(value, types.BuiltinFunctionType):
                     _fingerprint(value, h, seen, depth + 1)
     elif isinstance(obj, type):
         _class_fingerprint(obj, h, seen, depth)
@@ -494,18 +501,35 @@ _LIBRARIES = frozenset({"numpy", "scipy", "casadi", "control", "hfvctl"}) | froz
     getattr(_interpreter, "stdlib_module_names", ()))
 
 
+def _module_members(module: types.ModuleType, names: set, h, seen: set, depth: int) -> None:
+    """A module by name and, for a module of your own, the members of it that code naming
+    ``names`` reads (``mod.helper``: changed by ``importlib.reload``)."""
+    h.update(repr(module).encode())
+    if _library(module.__name__):
+        return
+    members = vars(module)
+    for attr in sorted(names & members.keys()):
+        if not isinstance(members[attr], types.ModuleType):
+            h.update(attr.encode())
+            _fingerprint(members[attr], h, seen, depth + 1)
+
+
+def _library(module_name) -> bool:
+    return str(module_name).split(".")[0] in _LIBRARIES
+
+
 def _class_fingerprint(cls: type, h, seen: set, depth: int) -> None:
     """A class by name and, for a class of your own, the functions it defines (its own and
     its bases'): a class redefined under its name is another class."""
     h.update(f"{cls.__module__}.{cls.__qualname__}".encode())
-    if str(cls.__module__).split(".")[0] in _LIBRARIES:
+    if _library(cls.__module__):
         return
     if id(cls) in seen:
         h.update(b"<recursion>")
         return
     seen.add(id(cls))
     for base in cls.__mro__:
-        if base is object or str(base.__module__).split(".")[0] in _LIBRARIES:
+        if base is object or _library(base.__module__):
             continue
         for name, member in sorted(vars(base).items()):
             if isinstance(member, (staticmethod, classmethod)):
@@ -1174,8 +1198,8 @@ def forget_trace(sys: ct.InputOutputSystem, params: dict | None = None) -> bool:
 
     The engine calls it when a kept trace disagrees with the system: what the structure
     key cannot see may have changed since it was traced (an object of your own changed in
-    place, ``gain.k = 5.0``; a function reached as a module's attribute after
-    ``importlib.reload``), which only a new trace can tell.
+    place, ``gain.k = 5.0``; a module member looked up by a string, ``getattr(mod,
+    name)``, after ``importlib.reload``), which only a new trace can tell.
     """
     sys = _as_system(sys)
     key = structure_key(sys, params)
