@@ -1,7 +1,9 @@
 """The observer-based AATC (``--controller observer``, its default design) against `robust`
 on dispersed vehicles (issue 26, item 1's acceptance): hysteresis actuators, design model
-nominal, 200 s, on held-out seeds 4 and 5 (the design saw the nominal model and seed 0's
-vehicles; seeds 0-3 were used by the tunes and the seed replication):
+nominal, 200 s, on held-out seeds 6 and 7 (the design saw the nominal model and seed 0's
+vehicles, its soft start seeds 4 and 5, `analysis/observer_soft_start.py`; seeds 0-3 were
+used by the tunes and the seed replication; until 2026-12-25, without the soft start, this
+ran on seeds 4 and 5):
 
 * SPEC 9's disturbances at L = 10 %: finished runs, δe jumps (``delta_e_cmd.jumps`` and
   ``delta_e.jumps``), p95 of max |e_h| after 20 s, median |e_V(200)|, with `robust` on the
@@ -9,7 +11,7 @@ vehicles; seeds 0-3 were used by the tunes and the seed replication):
 * no disturbance at L = 20 %: how many meet `robust`'s campaign targets (|e_V(200)| ≤ 1e-4
   ft/s, |e_h(200)| ≤ 1e-3 ft, no chattering), per seed, with the 95 % Wilson interval;
 * item 3 on dispersed vehicles: a constant and a step (at 20 s) on each of d_V, d_γ, d_Q
-  at SPEC 9's magnitudes, L = 10 %, seed 4: how many runs converge (|e_V(200)| ≤ 1e-4
+  at SPEC 9's magnitudes, L = 10 %, seed 6: how many runs converge (|e_V(200)| ≤ 1e-4
   ft/s and |e_h(200)| ≤ 1e-3 ft).
 
     python analysis/observer_acceptance.py --workers 2     # ≈ 7 min on 2 cores
@@ -34,7 +36,7 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "analysis" / "results" / "observer_acceptance.json"
-SEEDS = (4, 5)
+SEEDS = (6, 7)
 sys.path.insert(0, str(ROOT / "analysis"))
 import robust_preset as rp  # noqa: E402  (`robust`'s campaign targets, one definition)
 
@@ -73,10 +75,11 @@ def _stats(rows: list[dict]) -> dict:
 BENDING_SCALES = (0.9, 1.0, 1.1)
 
 
-def margins(controller: str) -> dict:
-    """Disk margins of the linearised loop (0.03 s servos) at δe and at Φ one at a time and
-    at both at once (python-control's MIMO definition, 1/μ(S − I/2) with S = I + T, T the
-    map from a perturbation of the commands to the commands), at each bending scale."""
+def margins(controller: str, t: float = 0.0) -> dict:
+    """Disk margins of the loop linearised at time ``t`` (0.03 s servos) at δe and at Φ one at
+    a time and at both at once (python-control's MIMO definition, 1/μ(S − I/2) with S = I +
+    T, T the map from a perturbation of the commands to the commands), at each bending
+    scale. The observer law's soft start makes its loop at t = 0 another one than after."""
     import dataclasses
 
     import control as ct
@@ -92,7 +95,7 @@ def margins(controller: str) -> dict:
         p0 = HFVParams()
         params = dataclasses.replace(p0, omega1=p0.omega1 * scale, omega2=p0.omega2 * scale)
         spec = ClosedLoopSpec(controller=controller, preset="robust", params=params)
-        T = closed_loop_linearisation(spec)
+        T = closed_loop_linearisation(spec, t=t)
         single = _command_margins(T)
         # the loop at the plant inputs from T (c = −L (c + w)): L = −T (I + T)⁻¹
         loop = ct.feedback(-T, np.eye(2), sign=1)
@@ -121,7 +124,12 @@ def main(argv=None) -> int:
            "machine": f"{platform.machine()} {os.cpu_count()} cores", "seeds": list(SEEDS),
            "case": "hysteresis", "design_model": "nominal", "t_final": 200.0,
            "targets": TARGETS, "runs": {}}
-    out["margins"] = {c: margins(c) for c in ("aatc", "observer")}
+    from hfvctl.blocks.observer import SOFT_START
+
+    # the observer law after its soft start (its design's k_γ) and at t = 0 (k_γ's start)
+    out["margins"] = {"aatc": margins("aatc"),
+                      "observer": margins("observer", SOFT_START["soft_start_s"]),
+                      "observer_start": margins("observer", 0.0)}
     print("margins", json.dumps(out["margins"]), flush=True)
     for label, level, disturbances in (("spec9_L10", 0.1, dist), ("clean_L20", 0.2, None)):
         for seed in SEEDS:

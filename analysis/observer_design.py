@@ -186,6 +186,8 @@ def evaluate(task) -> dict:
     from hfvctl.loop.closedloop import ClosedLoopSpec
 
     row = {"kwargs": kw}
+    # the search is of steady gains: the soft start came after it (observer_soft_start.py)
+    kw = {**kw, "soft_start_s": 0.0}
     try:
         nominal = ClosedLoopSpec(controller="observer", controller_kwargs=kw)
         row["rms_e_h"], row["rms_e_V"], row["max_re"] = noise_rms(nominal)

@@ -1,6 +1,8 @@
 """Why the observer-based AATC loses vehicles at L = 20 % without disturbances (issue 26):
-its first design (``--design first``, the default until 2026-12-22) or its default now
-(``--design default``).
+its first design (``--design first``, the default until 2026-12-22) or its default's
+steady gains (``--design default``: the default without its soft start, which is what the
+default was until 2026-12-25; `analysis/observer_soft_start.py` chose the soft start from
+this diagnosis).
 
 `analysis/observer_acceptance.py` found the first design finishing 182 and 174 of 200 on
 seeds 4 and 5 (`robust`: 200 and 199), every loss a divergence within the first 7 s; the
@@ -113,9 +115,10 @@ def main(argv=None) -> int:
     ap.add_argument("--design", choices=("first", "default"), default="first",
                     help="the first search's design, or the observer's default now")
     a = ap.parse_args(argv)
-    from hfvctl.blocks.observer import DEFAULT_DESIGN
+    from hfvctl.blocks.observer import STEADY_DESIGN
 
-    design = FIRST_DESIGN if a.design == "first" else dict(DEFAULT_DESIGN)
+    # without a soft start (the factory's default has one): what this diagnosis is of
+    design = {**FIRST_DESIGN, "soft_start_s": 0.0} if a.design == "first" else dict(STEADY_DESIGN)
     out_path = RESULTS / ("observer_l20_diagnosis.json" if a.design == "first"
                           else "observer_l20_diagnosis_default.json")
     variants = {"observers_off": {**design, "omega_V": 0.01, "omega_gamma": 0.01,

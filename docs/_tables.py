@@ -214,6 +214,9 @@ def observer_sweep(results: dict) -> str:
 
 #: The controllers of ``observer_acceptance.json`` by their labels (`aatc` ran `robust`).
 _ACCEPTANCE_LAWS = {"aatc": LAW_NAMES["robust"], "observer": LAW_NAMES["observer"]}
+#: Margin rows beyond the laws: the observer law at t = 0, k_γ at its soft start's start.
+_MARGIN_LABELS = {**_ACCEPTANCE_LAWS,
+                  "observer_start": LAW_NAMES["observer"] + " at t = 0 (soft start)"}
 
 
 def observer_acceptance(results: dict) -> str:
@@ -248,7 +251,7 @@ def observer_margins(results: dict) -> str:
     rows = ["| law | bending frequencies | δe | Φ | both at once |", "|---|---|---|---|---|"]
     for law, by in data.items():
         for scale, m in by.items():
-            rows.append(f"| {_ACCEPTANCE_LAWS[law]} | "
+            rows.append(f"| {_MARGIN_LABELS[law]} | "
                         f"{scale.replace('bending ', '')} | {m['delta_e']:.2f} | "
                         f"{m['Phi']:.2f} | {m['simultaneous']:.2f} |")
     return "\n".join(rows)
@@ -305,6 +308,28 @@ def observer_design_front(results: dict) -> str:
     return "\n".join(rows)
 
 
+def observer_soft_start(results: dict) -> str:
+    """The soft starts tried on the selection seeds (``observer_soft_start.json``)."""
+    data = results.get("observer_soft_start")
+    if not data:
+        return ""
+    seeds = [str(s) for s in data["selection_seeds"]]
+    rows = ["| soft start [s] | k_γ at t = 0 | "
+            + " | ".join(f"meet `robust`'s targets, seed {s} (diverged)" for s in seeds)
+            + " | both seeds |", "|---|---|" + "---|" * len(seeds) + "---|"]
+    for c in data["candidates"]:
+        soft = c["soft_start_s"]
+        k0 = "—" if not soft else f"{c['k_gamma_start']:g}"
+        chosen = (soft, c["k_gamma_start"]) == (data["chosen"]["soft_start_s"],
+                                                data["chosen"]["k_gamma_start"])
+        cells = [f"{c['by_seed'][s]['meet']} ({len(c['by_seed'][s]['diverged'])})"
+                 for s in seeds]
+        pooled = f"**{c['meet_pooled']}**" if chosen else f"{c['meet_pooled']}"
+        rows.append(f"| {'none' if not soft else f'{soft:g}'} | {k0} | "
+                    + " | ".join(cells) + f" | {pooled} |")
+    return "\n".join(rows)
+
+
 def all_tables(results: dict) -> dict:
     return {**l20_diagnosis(results),
             **l20_diagnosis(results, "observer_l20_diagnosis_default", "l20_default"),
@@ -317,4 +342,5 @@ def all_tables(results: dict) -> dict:
             "observer_design_front": observer_design_front(results),
             "observer_acceptance": observer_acceptance(results),
             "observer_margins": observer_margins(results),
-            "observer_internal_L10": observer_internal_L10(results)}
+            "observer_internal_L10": observer_internal_L10(results),
+            "observer_soft_start": observer_soft_start(results)}

@@ -107,10 +107,42 @@ def test_the_rate_offset_moves_chi_Q_by_exactly_itself():
     assert moved[j] != base[j]
 
 
+@pytest.mark.parametrize("t, k_gamma", [(0.0, 18.0), (2.5, 19.3), (5.0, 20.6), (50.0, 20.6)])
+def test_the_soft_start_is_the_design_with_k_gamma_on_its_ramp(t, k_gamma):
+    # k_γ(t) = 18 + (20.6 - 18) min(t / 5, 1) by hand: the soft-started block at t is the
+    # block without a soft start whose k_γ is that number, outputs and derivatives
+    soft = observer_controller(soft_start_s=5.0, k_gamma_start=18.0, k_gamma=20.6)
+    fixed = observer_controller(soft_start_s=0.0, k_gamma=k_gamma)
+    rng = np.random.default_rng(26)
+    x = 1e-3 * rng.standard_normal(soft.nstates)
+    u = np.array([7701.0, 85003.0, 2e-3, 0.03, 1e-3, 7700.0, 85000.0, 0.4])
+    for f in ("output", "dynamics"):
+        a, b = getattr(soft, f)(t, x, u), getattr(fixed, f)(t, x, u)
+        np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-15, err_msg=f)
+    # and the ramp matters: 18 against 20.6 moves δe_cmd
+    if t == 0.0:
+        other = observer_controller(soft_start_s=0.0, k_gamma=20.6)
+        assert abs(other.output(t, x, u)[1] - soft.output(t, x, u)[1]) > 1e-6
+
+
+def test_without_k_gamma_start_the_soft_start_begins_at_the_presets_k_gamma():
+    from hfvctl.blocks.controllers import get_preset
+
+    k0 = get_preset("robust").stage("gamma").k
+    soft = observer_controller(soft_start_s=5.0, k_gamma_start=None, k_gamma=20.6)
+    fixed = observer_controller(soft_start_s=0.0, k_gamma=k0)
+    x, u = np.zeros(soft.nstates), np.array([7701.0, 85003.0, 2e-3, 0.03, 1e-3, 7700.0,
+                                              85000.0, 0.4])
+    np.testing.assert_allclose(soft.output(0.0, x, u), fixed.output(0.0, x, u), rtol=1e-12)
+
+
 @pytest.mark.parametrize("bad,word", [(dict(lumped="theta"), "unknown channel"),
                                       (dict(lumped=1), "lumped"),
                                       (dict(rate_feedforward=1.5), "rate_feedforward"),
                                       (dict(k_Q=-1.0), "k_Q"),
+                                      (dict(soft_start_s=-1.0), "soft_start_s"),
+                                      (dict(soft_start_s=math.nan), "soft_start_s"),
+                                      (dict(k_gamma_start=0.0), "k_gamma_start"),
                                       (dict(preset="nope"), "nope")])
 def test_bad_design_is_refused(bad, word):
     with pytest.raises(ValueError, match=word):
@@ -243,13 +275,23 @@ def test_the_default_design_is_the_one_its_search_chose_and_checked():
     import json
     from pathlib import Path
 
-    from hfvctl.blocks.observer import DEFAULT_DESIGN
+    from hfvctl.blocks.observer import DEFAULT_DESIGN, SOFT_START
 
-    record = json.loads((Path(__file__).resolve().parents[1] / "analysis" / "results" /
-                         "observer_design.json").read_text())
+    results = Path(__file__).resolve().parents[1] / "analysis" / "results"
+    record = json.loads((results / "observer_design.json").read_text())
     chosen = record["chosen"]
     assert chosen["feasible"] and chosen["flown"] == record["constraints"]["runs"]
-    assert chosen["kwargs"] == DEFAULT_DESIGN
+    assert {**chosen["kwargs"], **SOFT_START} == DEFAULT_DESIGN
+    # the soft start is the one analysis/observer_soft_start.py chose by its own rule: the
+    # most vehicles meeting the targets over its two seeds, then the shorter, then the softer
+    soft = json.loads((results / "observer_soft_start.json").read_text())
+    assert soft["chosen"] == SOFT_START and soft["chosen_is_the_default"]
+    best = max(c["meet_pooled"] for c in soft["candidates"])
+    for c in soft["candidates"]:
+        assert c["meet_pooled"] == sum(s["meet"] for s in c["by_seed"].values())
+        if (c["soft_start_s"], c["k_gamma_start"]) == (SOFT_START["soft_start_s"],
+                                                      SOFT_START["k_gamma_start"]):
+            assert c["meet_pooled"] == best
     assert set(chosen["missed"]) <= set(record["robust"]["missed"])
     assert min(chosen["margin_delta_e"], chosen["margin_Phi"]) >= 0.6
     assert chosen["rms_e_V"] <= record["robust"]["rms_e_V"]

@@ -39,6 +39,12 @@ gains alone gains nothing (0.644 ft linear against 0.635; on the nonlinear vehic
 bandwidth beats `robust`). The price of more: a stiffer γ stage rejects more (0.40 ft
 at k_γ = 20.2 with k_i,h = 1, the first design) but loses the vehicles with the largest
 model errors at L = 20 % (the results page on the disturbance limit).
+Its soft start (:data:`SOFT_START`, ``analysis/observer_soft_start.py``): k_γ rises from
+18 at t = 0 to the design's 20.6 at 5 s, k_γ(t) = k₀ + (k_γ − k₀)·min(t/T, 1). The
+steady gains lost vehicles only in their first 2.8 s, each flown with a softer k_γ; with
+the soft start the law loses no more vehicles than `robust` on four seeds at L = 20 %,
+and the disturbance rejection after 20 s is the steady gains' (p95 of max |e_h| the same
+to 1e-2 ft). Its loop is linearised at t = 0 with k₀ and after 5 s with the design's.
 
 Measured signals: V, h, γ, θ, Q (those every built-in law reads); the gyro is taken not
 to see the bending (ψ1 = ψ2 = 0 in the design model: the bending does not enter the
@@ -82,7 +88,7 @@ from hfvctl.model.equations import plant_constants, plant_derivatives
 from hfvctl.model.params import HFVParams
 
 __all__ = ["observer_controller", "OBSERVER_STATES", "OBSERVER_OUTPUTS", "ObserverConstants",
-           "DEFAULT_DESIGN", "CHANNELS"]
+           "DEFAULT_DESIGN", "SOFT_START", "STEADY_DESIGN", "CHANNELS"]
 
 #: The observer's states after the back-stepping law's: the servo models and, per
 #: channel, the state estimate and the disturbance estimate (deviations from the trim).
@@ -91,14 +97,22 @@ OBSERVER_STATES = CONTROLLER_STATES + ("Phi_model", "delta_e_model", "V_hat", "d
 #: Outputs: the commands, the tracking errors and the disturbance estimates.
 OBSERVER_OUTPUTS = ("Phi_cmd", "delta_e_cmd", "e_V", "e_h", "d_hat_V", "d_hat_gamma",
                     "d_hat_Q")
+#: The soft start (``analysis/observer_soft_start.py``): k_γ from 18 at t = 0 to the design's
+#: at 5 s [s, rad per rad].
+SOFT_START = {"soft_start_s": 5.0, "k_gamma_start": 18.0}
 #: The default design (module docstring; ``analysis/observer_design.py``): observer
 #: bandwidths ω [rad/s], the channels lumped, κ [-], and the stage gains replacing the
 #: preset's (k_V [Φ per ft/s], k_h [ft/s per ft], k_γ [rad per rad], k_θ [rad/s per rad],
 #: k_Q [rad per rad/s], k_i,V [Φ per ft/s·s], k_i,h [ft/s per ft·s], k_i,γ [rad per
-#: rad·s]; None: the preset's own).
+#: rad·s]; None: the preset's own), and its :data:`SOFT_START`.
 DEFAULT_DESIGN = {"omega_V": 2.0, "omega_gamma": 0.26, "omega_Q": 8.0, "lumped": "gamma",
                   "rate_feedforward": 0.0, "k_V": 2.09, "k_h": 0.543, "k_gamma": 20.6,
-                  "k_theta": 2.34, "k_Q": 30.0, "ki_V": 15.6, "ki_h": 0.191, "ki_gamma": 1.82}
+                  "k_theta": 2.34, "k_Q": 30.0, "ki_V": 15.6, "ki_h": 0.191, "ki_gamma": 1.82,
+                  **SOFT_START}
+#: The default's steady gains: :data:`DEFAULT_DESIGN` without its soft start (the default
+#: until 2026-12-25; what ``analysis/observer_design.py`` searched).
+STEADY_DESIGN = {**{k: v for k, v in DEFAULT_DESIGN.items() if k not in SOFT_START},
+                 "soft_start_s": 0.0}
 #: Channels whose known part may be reduced to their control's linear effect.
 CHANNELS = ("V", "gamma", "Q")
 
@@ -121,6 +135,8 @@ class ObserverConstants(NamedTuple):
     g_Q: float
     rate_feedforward: float
     alpha_trim: float
+    soft_start_s: float = 0.0
+    k_gamma_start: float = 0.0
 
 
 def _gains(p, trim) -> tuple[float, float, float]:
@@ -163,6 +179,8 @@ def observer_controller(design_params: HFVParams | None = None, design_trim=None
                         ki_V: float | None = DEFAULT_DESIGN["ki_V"],
                         ki_h: float | None = DEFAULT_DESIGN["ki_h"],
                         ki_gamma: float | None = DEFAULT_DESIGN["ki_gamma"],
+                        soft_start_s: float = DEFAULT_DESIGN["soft_start_s"],
+                        k_gamma_start: float | None = DEFAULT_DESIGN["k_gamma_start"],
                         name: str = "controller") -> ct.NonlinearIOSystem:
     """Create the observer-based AATC block (module docstring).
 
@@ -188,6 +206,12 @@ def observer_controller(design_params: HFVParams | None = None, design_trim=None
     k_V, k_h, k_gamma, k_theta, k_Q, ki_V, ki_h, ki_gamma : float or None
         Stage gains replacing the preset's (units in :data:`DEFAULT_DESIGN`); None keeps
         the preset's.
+    soft_start_s : float
+        A soft start [s]: k_γ rises linearly from ``k_gamma_start`` at t = 0 to
+        ``k_gamma`` at ``soft_start_s`` (0: none, k_γ constant).
+    k_gamma_start : float or None
+        k_γ at t = 0 of a soft start [rad per rad], at most ``k_gamma`` (a larger value is
+        ``k_gamma``: no soft start); None: the preset's own k_γ.
 
     Returns
     -------
@@ -225,8 +249,15 @@ def observer_controller(design_params: HFVParams | None = None, design_trim=None
                                       ("Q", "k", k_Q), ("V", "ki", ki_V), ("h", "ki", ki_h),
                                       ("gamma", "ki", ki_gamma))
                if v is not None}
+    if (isinstance(soft_start_s, bool) or not isinstance(soft_start_s, (int, float))
+            or not math.isfinite(soft_start_s) or soft_start_s < 0):
+        raise ValueError(f"observer_controller: soft_start_s must be a finite time >= 0 s, "
+                         f"got {soft_start_s!r}")
+    k_start = (design.stage("gamma").k if k_gamma_start is None
+               else _check_positive("k_gamma_start", k_gamma_start))
     if changes:
         design = design.replace(**changes)
+    k_start = min(k_start, design.stage("gamma").k)  # a soft start never stiffens
     if np.any(controller_initial_state(design) != 0):
         raise ValueError(f"observer_controller: preset {preset!r} starts its estimates away "
                          "from zero; the block starts at zero")
@@ -236,8 +267,10 @@ def observer_controller(design_params: HFVParams | None = None, design_trim=None
     O = ObserverConstants(*omegas, tau, float(trim.inputs[0]), float(trim.inputs[1]),
                           float(x_trim[0]), float(x_trim[2]), float(x_trim[4]),
                           tuple(float(v) for v in x_trim[5:9]), *_gains(params, trim),
-                          float(rate_feedforward), float(trim.alpha))
+                          float(rate_feedforward), float(trim.alpha), float(soft_start_s),
+                          float(k_start))
     n_law = len(CONTROLLER_STATES)
+    soft = soft_start_s > 0  # structure: without one the graph has no ramp
 
     def law(t, x, u, prm):
         C, O, P = prm["controller"], prm["observer"], prm["plant"]
@@ -261,6 +294,11 @@ def observer_controller(design_params: HFVParams | None = None, design_trim=None
         # goes to χ_Q, so θ follows it without the θ stage's lag
         offsets = (-xo[3] / O.g_V, -xo[5] / O.g_gamma,
                    -O.rate_feedforward * obs[3] / O.g_gamma, -xo[7] / O.g_Q)
+        if soft:  # k_γ from k_gamma_start to the design's along the soft start
+            ramp = np.minimum(t / O.soft_start_s, 1.0)
+            k = C.k
+            C = C._replace(k=(k[0], k[1], O.k_gamma_start + (k[2] - O.k_gamma_start) * ramp,
+                              k[3], k[4]))
         out, der = controller_law(t, V, h, gamma, theta, Q, V_ref, h_ref, h_ref_dot,
                                   x[:n_law], C, offsets)
         derivs = (*der, (out[0] - Phi_m) / O.servo_tau, (out[1] - de_m) / O.servo_tau, *obs)
