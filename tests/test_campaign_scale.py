@@ -519,9 +519,12 @@ def test_no_figures_and_workers_do_what_they_say(tmp_path):
 
 # ---------------------------------------------------------------- cluster realism
 
-KILL_SPEC = dict(n=20, seed=8, t_final=30.0, dispersion="5%")
-_KILL_ARGS = ["campaign", "--n", "20", "--seed", "8", "--t-final", "30", "--dispersion", "5%",
+# long enough that the client commits (every 1 s, engine.COMMIT_EVERY) between 20 stored
+# rows and the end: with 40 runs of 30 s one worker ran the rest inside one commit window
+KILL_SPEC = dict(n=40, seed=8, t_final=60.0, dispersion="5%")
+_KILL_ARGS = ["campaign", "--n", "40", "--seed", "8", "--t-final", "60", "--dispersion", "5%",
               "--no-figures"]
+_KILL_TASKS = 80  # n samples x the two default controllers
 
 
 def _dask_bin():
@@ -565,7 +568,7 @@ def test_dask_worker_and_client_sigkilled_then_rerun_stores_every_task_once(tmp_
                                   stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                                   env=_env())
         first = client.stdout.readline()
-        assert first.strip() == f"campaign: 0/40 runs (connecting to {address})"
+        assert first.strip() == f"campaign: 0/{_KILL_TASKS} runs (connecting to {address})"
         _wait(lambda: _stored(out) >= 4, 180, "4 rows")
         procs[1].send_signal(signal.SIGKILL)                 # a worker dies mid-campaign
         procs[1].wait(timeout=30)
@@ -573,14 +576,14 @@ def test_dask_worker_and_client_sigkilled_then_rerun_stores_every_task_once(tmp_
         client.send_signal(signal.SIGKILL)                   # then the client
         client.wait(timeout=30)
         half = _stored(out)
-        assert 20 <= half < 40, half
+        assert 20 <= half < _KILL_TASKS, half
         again = subprocess.run(_CLI + _KILL_ARGS + ["--scheduler", address, "--out", str(out)],
                                capture_output=True, text=True, timeout=600, env=_env())
         assert again.returncode == 0, again.stderr
-        assert f"campaign: {half}/40 runs" in again.stdout.splitlines()[0]
+        assert f"campaign: {half}/{_KILL_TASKS} runs" in again.stdout.splitlines()[0]
         rows = read_rows(out / "runs.csv")
         keys = [(r["run"], r["case"], r["controller"]) for r in rows]
-        assert len(keys) == len(set(keys)) == 40            # each task exactly once
+        assert len(keys) == len(set(keys)) == _KILL_TASKS   # each task exactly once
         assert _strip(rows) == reference                      # equal to an uninterrupted run
     finally:
         for p in reversed(procs):
