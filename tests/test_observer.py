@@ -136,6 +136,36 @@ def test_without_k_gamma_start_the_soft_start_begins_at_the_presets_k_gamma():
     np.testing.assert_allclose(soft.output(0.0, x, u), fixed.output(0.0, x, u), rtol=1e-12)
 
 
+def test_stability_at_a_time_after_the_soft_start_is_the_steady_designs_loop():
+    # after 5 s the soft-started law is the steady one: `hfvctl stability --time 10` gives
+    # the margins of the steady design linearised at t = 0; at --time 0 those of k_γ = 18
+    import json
+
+    from clirun import run_cli
+
+    from hfvctl.blocks.observer import STEADY_DESIGN
+    from hfvctl.loop.closedloop import ClosedLoopSpec
+    from hfvctl.loop.stability import SERVO_TAU, closed_loop_report
+
+    def margins(report):
+        return [report["margins"][k]["disk_margin"] for k in ("delta_e", "Phi")]
+
+    late = run_cli(["stability", "--controller", "observer", "--time", "10", "--json"])
+    start = run_cli(["stability", "--controller", "observer", "--json"])
+    assert late.returncode == start.returncode == 0
+    steady = closed_loop_report(ClosedLoopSpec(controller="observer",
+                                               controller_kwargs=STEADY_DESIGN), SERVO_TAU)
+    at_18 = closed_loop_report(ClosedLoopSpec(
+        controller="observer", controller_kwargs={**STEADY_DESIGN, "k_gamma": 18.0}), SERVO_TAU)
+    np.testing.assert_allclose(margins(json.loads(late.stdout)), margins(steady), rtol=1e-9)
+    np.testing.assert_allclose(margins(json.loads(start.stdout)), margins(at_18), rtol=1e-9)
+    assert abs(margins(steady)[0] - margins(at_18)[0]) > 1e-3  # the two loops differ
+    for bad in ("-1", "nan"):
+        r = run_cli(["stability", "--controller", "observer", "--time", bad])
+        assert r.returncode == 2 and "--time" in r.stderr
+        assert len(r.stderr.strip().splitlines()) == 1
+
+
 @pytest.mark.parametrize("bad,word", [(dict(lumped="theta"), "unknown channel"),
                                       (dict(lumped=1), "lumped"),
                                       (dict(rate_feedforward=1.5), "rate_feedforward"),

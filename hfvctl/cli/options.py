@@ -42,6 +42,13 @@ def _positive_float(text: str) -> float:
     return value
 
 
+def _nonnegative_float(text: str) -> float:
+    value = _finite_float(text)
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {text!r}")
+    return value
+
+
 def _kwarg(text: str) -> tuple[str, object]:
     """``--controller-kwarg NAME=VALUE``: VALUE read as a TOML value (``0.5``, ``true``,
     ``"text"``), else kept as text."""

@@ -11,6 +11,7 @@ from hfvctl.cli.options import (
     _controller_kwargs,
     _cplx,
     _dumps,
+    _nonnegative_float,
     _params,
     _preset,
     add_controller_kwarg,
@@ -29,6 +30,9 @@ def cmd_stability(args) -> int:
 
     if args.controller is not None:
         return _stability_of_a_loop(args)
+    if args.time:
+        raise ValueError("--time needs --controller (the preset's linear part does not "
+                         "depend on time)")
     if args.controller_kwarg:
         raise ValueError("--controller-kwarg needs --controller MODULE:FUNCTION (a factory "
                          "of your own)")
@@ -73,15 +77,16 @@ def _stability_of_a_loop(args) -> int:
 
     spec = ClosedLoopSpec(controller=args.controller, preset=args.preset,
                           params=_params(args), controller_kwargs=_controller_kwargs(args))
-    report = closed_loop_report(spec, SERVO_TAU)
+    report = closed_loop_report(spec, SERVO_TAU, args.time)
     if args.json:
         sys.stdout.write(_dumps(report))
         return 0
     ev = report["eigenvalues"]
     moving = [e for e in ev if abs(e["real"]) > NEUTRAL]
     print(f"Closed loop of {args.controller} linearised at its initial state, the "
-          f"{spec.trim.V:g} ft/s, {spec.trim.h:g} ft trim (actuators as {SERVO_TAU:g} s "
-          f"lags, commands held): {len(ev)} states; rightmost poles off the axis")
+          f"{spec.trim.V:g} ft/s, {spec.trim.h:g} ft trim, with the law at t = {args.time:g} s "
+          f"(actuators as {SERVO_TAU:g} s lags, commands held): {len(ev)} states; "
+          "rightmost poles off the axis")
     for e in moving[:6]:
         print(f"  {_cplx(e['real'], e['imag']):>24}")
     if report["unstable"]:
@@ -104,6 +109,10 @@ def add_parser(sub) -> None:
                          "(any, a block of your own too) instead of the AATC preset's linear "
                          "part")
     add_controller_kwarg(sp)
+    sp.add_argument("--time", type=_nonnegative_float, default=0.0, metavar="SECONDS",
+                    help="with --controller: the time the law is linearised at, for a law "
+                         "that changes with time (the observer's soft start: k_γ 18 at 0 s, "
+                         "its design's from 5 s; default 0)")
     sp.add_argument("--params", help="parameter file (.toml or .json)")
     sp.add_argument("--json", action="store_true")
     sp.set_defaults(func=cmd_stability)
