@@ -39,6 +39,7 @@ from hfvctl.sim.tracing import (
     TracedSystem,
     UntraceableBlock,
     UntraceableWarning,
+    _call_mapped,
     compare,
     forget_trace,
     nearby_points,
@@ -154,23 +155,12 @@ def _mapped_outputs(traced: TracedSystem, n: int, jit: bool):
 def traced_outputs(problem: CompiledProblem, t: np.ndarray, x: np.ndarray) -> np.ndarray:
     """The outputs at the samples ``t`` (states ``x``, shape ``(n, t.size)``), in one call."""
     traced = problem.traced
-    ny = len(traced.output_labels)
     n = t.size
     if not n:
-        return np.zeros((ny, 0))
-    y = _mapped_outputs(traced, n, problem.use_jit())
-    # CasADi's buffers read and write numpy memory directly (column-major = the transposes
-    # here); converting a large DM to numpy element by element costs more than evaluating it
-    args = [np.ascontiguousarray(t.reshape(n, 1)), np.ascontiguousarray(x.T),
-            np.ascontiguousarray(problem.inputs_on(t).T),
-            np.ascontiguousarray(np.broadcast_to(problem.params, (n, problem.params.size)))]
-    out = np.empty((n, ny))
-    buf, evaluate = y.buffer()
-    for i, a in enumerate(args):
-        buf.set_arg(i, memoryview(a))
-    buf.set_res(0, memoryview(out))
-    evaluate()
-    return out.T
+        return np.zeros((len(traced.output_labels), 0))
+    p = problem.params.reshape(-1, 1)
+    return _call_mapped(_mapped_outputs(traced, n, problem.use_jit()), t.reshape(1, n), x,
+                        problem.inputs_on(t), np.broadcast_to(p, (p.size, n)))[0]
 
 
 def _check_samples(n: int, k: int = POST_CHECK_SAMPLES) -> np.ndarray:

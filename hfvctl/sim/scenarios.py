@@ -415,11 +415,11 @@ def run(scenario: Scenario, backend: str = "compiled",
     if backend == "compiled":
         from hfvctl.sim.engine import compiled_run
 
-        sys, params = _loop(spec)
+        sys = _loop(spec)
         labels = tuple(sys.state_labels)
         x0 = spec.initial_state(sys, commands=commands)
         env = scenario.envelope
-        done = compiled_run(sys, T_in, U, x0, scenario.output_grid(), s, params=params,
+        done = compiled_run(sys, T_in, U, x0, scenario.output_grid(), s,
                             atol=s.atol_for(labels), envelope=(env.indices(labels), env.bounds()),
                             progress=progress, stacklevel=2)
         if done is not None:
@@ -448,15 +448,12 @@ def _wiring_key(blocks: list, wiring: dict) -> tuple | None:
             return None
         parts.append((type(b), b.name, tuple(b.input_labels), tuple(b.output_labels),
                       tuple(b.state_labels), b.dt))
-    try:
-        return tuple(parts), repr(sorted(wiring.items()))
-    except TypeError:  # an unorderable wiring: build it every run
-        return None
+    return tuple(parts), repr(sorted(wiring.items()))  # keyword names: always orderable
 
 
-def _loop(spec: ClosedLoopSpec) -> tuple[ct.InterconnectedSystem, dict | None]:
-    """The loop of ``spec``: ``interconnect(spec.blocks())`` as python-control builds it,
-    and the call's params (none: the loop's own, merged from its blocks).
+def _loop(spec: ClosedLoopSpec) -> ct.InterconnectedSystem:
+    """The loop of ``spec``: ``interconnect(spec.blocks())`` as python-control builds it
+    (its params the blocks' merged, as ``interconnect`` merges them).
 
     ``interconnect`` costs ≈ 10 ms a run. Its connection maps depend on the blocks' names
     and signals and the wiring only, so a loop built for the same names is copied with
@@ -477,14 +474,14 @@ def _loop(spec: ClosedLoopSpec) -> tuple[ct.InterconnectedSystem, dict | None]:
             if len(_LOOPS) > 32:
                 _LOOPS.pop(next(iter(_LOOPS)))
             _LOOPS[key] = loop
-        return loop, None
+        return loop
     loop = copy.copy(cached)
     loop.syslist = list(blocks)
     params: dict = {}
     for b in blocks:  # interconnect's own merge
         params = params | b.params
     loop.params, loop._current_params = params, dict(params)
-    return loop, None
+    return loop
 
 
 def _no_trim(scenario: Scenario, backend: str, reason: str, start: float) -> SimulationResult:
